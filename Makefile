@@ -1,0 +1,45 @@
+# crossgrasp: two set-up commands, `make demo` and `make test`, on a fresh Debian machine.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+PYTEST_ARGS ?=
+
+.PHONY: setup test demo bench lint clean
+
+setup: $(STAMP)
+
+# Idempotent: the system package is installed only when missing, the venv only when
+# pyproject.toml changed since the last install.
+$(STAMP): pyproject.toml
+	@if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
+		echo "[setup] installing Debian package libusb-1.0-0 (needed by open3d and pyrealsense2)"; \
+		if [ "$$(id -u)" = 0 ]; then SUDO=; else SUDO=sudo; fi; \
+		$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libusb-1.0-0; \
+	fi
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	# CPU wheel of torch first, so nothing below can pull a CUDA build.
+	$(PY) -m pip install -q "torch==2.13.*"
+	$(PY) -m pip install -q -e ".[dev]"
+	@touch $(STAMP)
+
+lint: setup
+	$(VENV)/bin/ruff check .
+
+test: setup lint
+	$(VENV)/bin/pytest -q $(PYTEST_ARGS)
+
+demo: setup
+	$(VENV)/bin/clutter-removal --config configs/app/mock_demo.yaml
+
+bench: setup
+	$(PY) benchmarks/planning.py
+	$(PY) benchmarks/world.py
+	$(PY) benchmarks/estimator.py
+	$(PY) benchmarks/data.py
+	$(PY) benchmarks/app.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache
