@@ -1,0 +1,106 @@
+"""The strict config loader: every YAML loads, and each kind of bad input names file and key."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+import yaml
+
+from estimator.config import ConfigError, check, from_dict, load_config
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@dataclass(frozen=True)
+class Inner:
+    max_velocity_rad_s: list[float]
+    mode: str = "servoj"
+
+    def __post_init__(self) -> None:
+        for i, v in enumerate(self.max_velocity_rad_s):
+            check(v > 0, f"max_velocity_rad_s[{i}]", f"must be > 0, got {v}")
+
+
+@dataclass(frozen=True)
+class Outer:
+    name: str
+    joints: Inner
+    period_s: float = 0.008
+    tags: tuple[str, ...] = field(default_factory=tuple)
+    optional_m: float | None = None
+
+
+def write(tmp_path: Path, data: dict) -> Path:
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_valid_config_loads_with_defaults(tmp_path):
+    cfg = load_config(write(tmp_path, {"name": "cr5", "joints": {"max_velocity_rad_s": [1, 2.5]}}), Outer)
+    assert cfg.joints.max_velocity_rad_s == [1.0, 2.5]
+    assert isinstance(cfg.joints.max_velocity_rad_s[0], float)
+    assert cfg.period_s == 0.008 and cfg.optional_m is None and cfg.joints.mode == "servoj"
+
+
+@pytest.mark.parametrize(
+    ("data", "key", "reason"),
+    [
+        ({"name": "a", "joints": {"max_velocity_rad_s": [1]}, "speed": 3}, "speed", "unknown key"),
+        ({"name": "a", "joints": {"max_velocity_rad_s": [1], "modee": "x"}}, "joints.modee", "unknown key"),
+        ({"joints": {"max_velocity_rad_s": [1]}}, "name", "missing required key"),
+        ({"name": "a", "joints": {}}, "joints.max_velocity_rad_s", "missing required key"),
+        ({"name": 3, "joints": {"max_velocity_rad_s": [1]}}, "name", "expected a string"),
+        ({"name": "a", "joints": {"max_velocity_rad_s": [1, "x"]}}, "joints.max_velocity_rad_s[1]", "a number"),
+        ({"name": "a", "joints": {"max_velocity_rad_s": [1, -2]}}, "joints.max_velocity_rad_s[1]", "must be > 0"),
+        ({"name": "a", "joints": {"max_velocity_rad_s": [1]}, "period_s": True}, "period_s", "expected a number"),
+        ({"name": "a", "joints": [1, 2]}, "joints", "expected a mapping"),
+    ],
+)
+def test_bad_config_names_file_and_key(tmp_path, data, key, reason):
+    path = write(tmp_path, data)
+    with pytest.raises(ConfigError) as info:
+        load_config(path, Outer)
+    message = str(info.value)
+    assert message.startswith(f"{path}: {key}: ")
+    assert reason in message
+    assert info.value.key == key
+
+
+def test_missing_file_and_bad_yaml(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read file"):
+        load_config(tmp_path / "nope.yaml", Outer)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: [unclosed\n")
+    with pytest.raises(ConfigError, match=f"{bad}: invalid YAML"):
+        load_config(bad, Outer)
+
+
+def test_from_dict_without_source_still_names_key():
+    with pytest.raises(ConfigError, match=r"^joints\.max_velocity_rad_s\[0\]: must be > 0"):
+        from_dict(Outer, {"name": "a", "joints": {"max_velocity_rad_s": [0]}})
+
+
+# Folder under configs/ -> "module:Class" owning the YAML files there.  A new folder must be
+# registered here, so no config file escapes this test.
+CONFIG_OWNERS = {
+    "gripper": "estimator.gripper:GripperConfig",
+}
+
+
+def _owner(folder: str):
+    import importlib
+
+    module, name = CONFIG_OWNERS[folder].split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def test_every_yaml_under_configs_loads():
+    paths = sorted((REPO / "configs").rglob("*.yaml"))
+    assert paths, "no YAML files under configs/"
+    for path in paths:
+        folder = path.relative_to(REPO / "configs").parts[0]
+        assert folder in CONFIG_OWNERS, f"configs/{folder}/ has no registered owner in this test"
+        load_config(path, _owner(folder))
