@@ -1,0 +1,411 @@
+"""``grasp-eval``: the GraspNet-1Billion AP protocol (graspnetAPI) on real or synthetic data.
+
+Per frame (graspnet.md section 7): load the dump ``dump/scene_XXXX/{camera}/NNNN.npy`` ((N, 17),
+camera frame), clip widths to [0, 0.1], NMS (0.03 m, 30 deg), assign every grasp to the object of
+its nearest model point (``models/XXX/nontextured.ply`` voxel-downsampled at 0.008 m and posed in
+the camera frame; no distance limit), keep the 10 best per object and then those scoring at least
+the 50th best, check collisions against the posed model points plus a table grid (1 m x 1 m x
+0.05 m below the table surface, 0.008 m grid) cropped to each object's box +- 0.05 m, reject
+empty grasps (< 10 points between the fingers), and give each remaining grasp the smallest mu in
+[0.2, 0.4, ..., 1.2] with force closure (contact search from t + R [depth, 0, 0] along R[:, 1] on
+the object mesh ``models/XXX/textured.obj``; the shared analysis).  Precision@k for k = 1..50
+and each mu counts grasps with 0 < mu_i <= mu among the k best, divided by k.  AP = mean over
+frames, k and mu; AP0.8 and AP0.4 take the mu = 0.8 and mu = 0.4 columns.
+
+Outputs (``--out``): ``results.json`` (fractions in [0, 1]), ``results.md`` (percent, as papers
+report), ``ap_vs_mu.png`` and ``frames.csv`` (one row per frame, to find weak views).
+
+Example:
+    grasp-eval --dump runs/dump --data data/mini --split test_seen --splits configs/data/mini.yaml
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from estimator import analysis
+from estimator.config import ConfigError, check, load_yaml
+from estimator.data.layout import GRASPNET_SPLITS, split_scenes
+from estimator.data.reader import DatasetFileError, GraspNetReader
+from estimator.geometry import invert, transform_points
+from estimator.grasp import GRASPNET_ROW, GraspSet
+
+__all__ = [
+    "EvalConfig",
+    "FrameResult",
+    "ModelBank",
+    "SplitResult",
+    "dump_path",
+    "evaluate_frame",
+    "evaluate_scenes",
+    "frame_precision",
+    "main",
+    "table_points",
+]
+
+FRICTIONS = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """graspnetAPI's evaluation constants (defaults are the benchmark's)."""
+
+    max_width_m: float = 0.1
+    nms_translation_m: float = 0.03
+    nms_rotation_deg: float = 30.0
+    model_voxel_m: float = 0.008
+    top_k_per_object: int = 10
+    top_k: int = 50
+    frictions: tuple[float, ...] = FRICTIONS
+    crop_margin_m: float = 0.05
+    empty_min_points: int = 10
+    table_size_m: tuple[float, float, float] = (1.0, 1.0, 0.05)
+    table_grid_m: float = 0.008
+
+    def __post_init__(self) -> None:
+        check(self.max_width_m > 0, "max_width_m", f"must be > 0, got {self.max_width_m}")
+        check(self.top_k > 0 and self.top_k_per_object > 0, "top_k", "top_k and top_k_per_object must be > 0")
+        check(len(self.frictions) > 0 and all(f > 0 for f in self.frictions), "frictions", "must be positive")
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """Evaluation of one frame.
+
+    Attributes:
+        accuracy: (top_k, F) precision@k for each friction coefficient.
+        mu: (n_evaluated,) smallest mu with force closure of each evaluated grasp, sorted by
+            predicted score (-1 = collision, empty or no closure).
+    """
+
+    scene: int
+    ann: int
+    accuracy: NDArray[np.float64]
+    mu: NDArray[np.float64]
+    n_dump: int
+    n_nms: int
+    n_collision: int
+    n_empty: int
+
+    @property
+    def n_evaluated(self) -> int:
+        return len(self.mu)
+
+
+@dataclass(frozen=True)
+class SplitResult:
+    """AP of a set of frames; values are fractions in [0, 1]."""
+
+    name: str
+    frames: list[FrameResult] = field(repr=False)
+    frictions: tuple[float, ...] = FRICTIONS
+
+    @property
+    def accuracy(self) -> NDArray[np.float64]:
+        """(frames, top_k, F)."""
+        return np.stack([f.accuracy for f in self.frames]) if self.frames else np.zeros((0, 1, len(self.frictions)))
+
+    @property
+    def ap(self) -> float:
+        return float(self.accuracy.mean()) if self.frames else 0.0
+
+    def ap_at(self, mu: float) -> float:
+        """AP of the single friction column ``mu`` (AP0.8 = ap_at(0.8))."""
+        col = int(np.argmin(np.abs(np.asarray(self.frictions) - mu)))
+        return float(self.accuracy[..., col].mean()) if self.frames else 0.0
+
+    def ap_per_mu(self) -> list[float]:
+        return [self.ap_at(mu) for mu in self.frictions]
+
+
+def frame_precision(mu_sorted: NDArray, top_k: int, frictions: Sequence[float]) -> NDArray[np.float64]:
+    """(top_k, F) precision: acc[k-1, f] = #{i <= k : 0 < mu_i <= frictions[f]} / k.
+
+    ``mu_sorted`` is in descending order of predicted score; the denominator stays k when fewer
+    than k grasps exist (graspnetAPI), so a short list is penalized and an empty one scores 0.
+    """
+    mu = np.asarray(mu_sorted, dtype=np.float64)[:top_k]
+    ok = (mu[:, None] > 0) & (mu[:, None] <= np.asarray(frictions)[None, :] + 1e-9)
+    counts = np.zeros((top_k, len(frictions)))
+    if len(mu):
+        csum = np.cumsum(ok, axis=0)
+        counts[: len(mu)] = csum
+        counts[len(mu):] = csum[-1]
+    return counts / np.arange(1, top_k + 1)[:, None]
+
+
+def table_points(cfg: EvalConfig) -> NDArray[np.float64]:
+    """graspnetAPI's table grid in the table frame: x, y in [-0.5, 0.5], z in [-0.05, 0]."""
+    lx, ly, lz = cfg.table_size_m
+    axes = [np.linspace(0.0, n, int(n / cfg.table_grid_m)) for n in (lx, ly, lz)]
+    x, y, z = np.meshgrid(*axes, indexing="xy")
+    pts = np.stack([x, y, z], axis=-1).reshape(-1, 3)
+    return pts + np.array([-lx / 2, -ly / 2, -lz])
+
+
+def dump_path(dump_dir: Path, scene: int, camera: str, ann: int) -> Path:
+    """graspnetAPI's dump file of one frame."""
+    return Path(dump_dir) / f"scene_{scene:04d}" / camera / f"{ann:04d}.npy"
+
+
+class ModelBank:
+    """Per-object evaluation models, loaded once: voxel-downsampled points and the mesh."""
+
+    def __init__(self, reader: GraspNetReader, voxel_m: float) -> None:
+        self.reader = reader
+        self.voxel_m = voxel_m
+        self._points: dict[int, NDArray[np.float64]] = {}
+        self._meshes: dict[int, object] = {}
+
+    def points(self, obj: int) -> NDArray[np.float64]:
+        if obj not in self._points:
+            import open3d as o3d
+
+            cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(self.reader.model_points(obj)))
+            self._points[obj] = np.asarray(cloud.voxel_down_sample(self.voxel_m).points)
+        return self._points[obj]
+
+    def mesh(self, obj: int) -> object:
+        if obj not in self._meshes:
+            self._meshes[obj] = self.reader.model_mesh(obj)
+        return self._meshes[obj]
+
+
+def _top_grasps(g: GraspSet, owner: NDArray[np.int64], n_obj: int, cfg: EvalConfig) -> list[GraspSet]:
+    """graspnetAPI: the 10 best per object, then per object those scoring >= the 50th best overall."""
+    per_obj = [g[np.nonzero(owner == i)[0]].top_k(cfg.top_k_per_object) for i in range(n_obj)]
+    scores = np.concatenate([p.score for p in per_obj])
+    if len(scores) == 0:
+        return per_obj
+    threshold = np.sort(scores)[::-1][min(cfg.top_k, len(scores)) - 1]
+    return [p[np.nonzero(p.score >= threshold)[0]] for p in per_obj]
+
+
+def evaluate_frame(
+    grasps: GraspSet,
+    object_ids: Sequence[int],
+    poses: NDArray,
+    T_table_camera: NDArray,
+    models: ModelBank,
+    cfg: EvalConfig,
+    *,
+    scene: int = -1,
+    ann: int = -1,
+) -> FrameResult:
+    """Score one frame's grasps (camera frame) against its posed objects (T_camera_object)."""
+    n_dump = len(grasps)
+    n_obj = len(object_ids)
+    empty_acc = np.zeros((cfg.top_k, len(cfg.frictions)))
+    if n_dump == 0 or n_obj == 0:
+        return FrameResult(scene, ann, empty_acc, np.zeros(0), n_dump, 0, 0, 0)
+    g = GraspSet(grasps.score, np.clip(grasps.width, 0.0, cfg.max_width_m), grasps.height, grasps.depth,
+                 grasps.rotation, grasps.translation, grasps.object_id)
+    g = g.nms(cfg.nms_translation_m, np.deg2rad(cfg.nms_rotation_deg))
+    posed = [transform_points(pose, models.points(int(obj))) for obj, pose in zip(object_ids, poses)]
+    owner_of_point = np.concatenate([np.full(len(p), i) for i, p in enumerate(posed)])
+    scene_points = np.concatenate(posed)
+    _, nearest = cKDTree(scene_points).query(g.translation, k=1)
+    selected = _top_grasps(g, owner_of_point[nearest], n_obj, cfg)
+    table = transform_points(invert(T_table_camera), table_points(cfg))
+    collision_points = np.concatenate([scene_points, table])
+    scores, mus = [], []
+    n_collision = n_empty = 0
+    for i, sel in enumerate(selected):
+        if len(sel) == 0:
+            continue
+        lo = posed[i].min(axis=0) - cfg.crop_margin_m
+        hi = posed[i].max(axis=0) + cfg.crop_margin_m
+        crop = collision_points[np.all((collision_points > lo) & (collision_points < hi), axis=1)]
+        collides, empty = analysis.graspnet_eval_collision(
+            crop, sel.rotation, sel.translation, sel.width, sel.depth, min_inner_points=cfg.empty_min_points
+        )
+        n_collision += int(collides.sum())
+        n_empty += int(empty.sum())
+        mu = np.full(len(sel), -1.0)
+        ok = ~(collides | empty)
+        if ok.any():
+            mu[ok] = _friction_on_grid(models.mesh(int(object_ids[i])), poses[i], sel[np.nonzero(ok)[0]], cfg)
+        scores.append(sel.score)
+        mus.append(mu)
+    score = np.concatenate(scores) if scores else np.zeros(0)
+    mu = np.concatenate(mus) if mus else np.zeros(0)
+    mu = mu[np.argsort(-score, kind="stable")]
+    return FrameResult(scene, ann, frame_precision(mu, cfg.top_k, cfg.frictions), mu, n_dump, len(g),
+                       n_collision, n_empty)
+
+
+def _friction_on_grid(mesh: object, T_camera_object: NDArray, g: GraspSet, cfg: EvalConfig) -> NDArray[np.float64]:
+    """Smallest mu of ``cfg.frictions`` with force closure, -1 if none.
+
+    As graspnetAPI, the contacts are searched from the finger-tip centre t + R [depth, 0, 0]
+    along the closing axis R[:, 1], in the object frame.  The shared analysis finds the smallest
+    mu on its 0.1 grid; closure is monotone in mu, so the answer on the coarser evaluation grid
+    is the smallest grid value >= that mu.
+    """
+    T_obj_cam = invert(T_camera_object)
+    centre = g.translation + g.rotation[:, :, 0] * g.depth[:, None]
+    R_obj = np.einsum("ij,njk->nik", T_obj_cam[:3, :3], g.rotation)
+    t_obj = transform_points(T_obj_cam, centre)
+    mu = analysis.min_friction(mesh, R_obj, t_obj, g.width)
+    grid = np.asarray(cfg.frictions)
+    out = np.full(len(g), -1.0)
+    for n, m in enumerate(mu):
+        if m > 0:
+            above = grid[grid >= m - 1e-9]
+            out[n] = above.min() if len(above) else -1.0
+    return out
+
+
+def _load_dump(path: Path) -> GraspSet:
+    if not path.is_file():
+        raise DatasetFileError(path, "missing dump file (graspnetAPI format: (N, 17) float array)")
+    try:
+        rows = np.load(path)
+    except (OSError, ValueError, EOFError) as exc:
+        raise DatasetFileError(path, f"unreadable dump file: {exc}") from exc
+    if rows.ndim != 2 or rows.shape[1] != GRASPNET_ROW:
+        raise DatasetFileError(path, f"dump must have shape (N, 17), got {rows.shape}")
+    return GraspSet.from_array(rows)
+
+
+def _evaluate_scene(args: tuple[Path, Path, str, int, Sequence[int] | None, EvalConfig]) -> list[FrameResult]:
+    dump_dir, data_dir, camera, scene, anns, cfg = args
+    reader = GraspNetReader(data_dir, camera=camera)
+    models = ModelBank(reader, cfg.model_voxel_m)
+    poses_cam = reader.camera_poses(scene)
+    T_table_cam0 = reader.cam0_wrt_table(scene)
+    out = []
+    for ann in anns if anns is not None else reader.ann_ids(scene):
+        meta = reader.meta(scene, ann)
+        grasps = _load_dump(dump_path(dump_dir, scene, camera, ann))
+        out.append(evaluate_frame(grasps, meta.object_ids, meta.poses, T_table_cam0 @ poses_cam[ann], models, cfg,
+                                  scene=scene, ann=ann))
+    return out
+
+
+def evaluate_scenes(
+    dump_dir: str | Path,
+    data_dir: str | Path,
+    scenes: Sequence[int],
+    *,
+    camera: str = "realsense",
+    anns: Sequence[int] | None = None,
+    cfg: EvalConfig | None = None,
+    workers: int = 1,
+) -> list[FrameResult]:
+    """Evaluate every frame (``anns``, default all) of ``scenes``; one process per scene."""
+    cfg = cfg or EvalConfig()
+    jobs = [(Path(dump_dir), Path(data_dir), camera, s, anns, cfg) for s in scenes]
+    if workers <= 1:
+        results = [_evaluate_scene(j) for j in jobs]
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            results = list(pool.map(_evaluate_scene, jobs))
+    return [f for r in results for f in r]
+
+
+# --- reporting ---------------------------------------------------------------------------
+def _write_outputs(out: Path, results: list[SplitResult], cfg: EvalConfig) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {
+        r.name: {"frames": len(r.frames), "ap": r.ap, "ap_0.8": r.ap_at(0.8), "ap_0.4": r.ap_at(0.4),
+                 "ap_per_mu": dict(zip((f"{m:.1f}" for m in cfg.frictions), r.ap_per_mu()))}
+        for r in results
+    }
+    (out / "results.json").write_text(json.dumps({"frictions": list(cfg.frictions), "splits": summary}, indent=2))
+    lines = ["| split | frames | AP | AP0.8 | AP0.4 |", "|---|---|---|---|---|"]
+    lines += [f"| {r.name} | {len(r.frames)} | {100 * r.ap:.2f} | {100 * r.ap_at(0.8):.2f} | {100 * r.ap_at(0.4):.2f} |"
+              for r in results]
+    (out / "results.md").write_text("\n".join(lines) + "\n")
+    with (out / "frames.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["split", "scene", "ann", "ap", "ap_0.8", "ap_0.4", "n_dump", "n_nms", "n_evaluated",
+                    "n_collision", "n_empty", "n_success_1.2"])
+        for r in results:
+            if r.name == "overall":
+                continue
+            for f in r.frames:
+                col8 = int(np.argmin(np.abs(np.asarray(cfg.frictions) - 0.8)))
+                col4 = int(np.argmin(np.abs(np.asarray(cfg.frictions) - 0.4)))
+                w.writerow([r.name, f.scene, f.ann, f"{f.accuracy.mean():.6f}", f"{f.accuracy[:, col8].mean():.6f}",
+                            f"{f.accuracy[:, col4].mean():.6f}", f.n_dump, f.n_nms, f.n_evaluated, f.n_collision,
+                            f.n_empty, int((f.mu > 0).sum())])
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for r in results:
+        ax.plot(cfg.frictions, [100 * v for v in r.ap_per_mu()], marker="o", label=r.name)
+    ax.set_xlabel("friction coefficient mu")
+    ax.set_ylabel("AP (%)")
+    ax.set_title("AP vs mu")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "ap_vs_mu.png", dpi=100)
+    plt.close(fig)
+
+
+def _load_splits(arg: str) -> dict[str, tuple[int, int]]:
+    if arg == "graspnet":
+        return dict(GRASPNET_SPLITS)
+    data = load_yaml(arg)
+    if not isinstance(data, dict) or "splits" not in data:
+        raise ConfigError("expected a top-level 'splits' mapping", source=arg)
+    out = {}
+    for name, rng in data["splits"].items():
+        if not (isinstance(rng, list) and len(rng) == 2 and all(isinstance(v, int) for v in rng) and rng[0] <= rng[1]):
+            raise ConfigError(f"must be [first, last] scene ids, got {rng!r}", source=arg, key=f"splits.{name}")
+        out[name] = (rng[0], rng[1])
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="grasp-eval", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--dump", required=True, type=Path, help="dump root (scene_XXXX/{camera}/NNNN.npy)")
+    parser.add_argument("--data", required=True, type=Path, help="dataset root in the GraspNet layout")
+    parser.add_argument("--split", nargs="+", default=None,
+                        help="split name(s); default: every split except 'train' (and 'test', a union)")
+    parser.add_argument("--splits", default="graspnet",
+                        help="'graspnet' (real dataset) or a preset YAML with a 'splits' mapping (configs/data/*.yaml)")
+    parser.add_argument("--camera", default="realsense", choices=["realsense", "kinect"])
+    parser.add_argument("--anns", nargs="*", type=int, default=None, help="annotation ids (default: all)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: DUMP/eval)")
+    parser.add_argument("--workers", type=int, default=1)
+    args = parser.parse_args(argv)
+    try:
+        splits = _load_splits(args.splits)
+        names = args.split or [n for n in splits if n not in ("train", "test")]
+        cfg = EvalConfig()
+        results = []
+        for name in names:
+            frames = evaluate_scenes(args.dump, args.data, split_scenes(name, splits), camera=args.camera,
+                                     anns=args.anns, cfg=cfg, workers=args.workers)
+            results.append(SplitResult(name, frames, cfg.frictions))
+        if len(results) > 1:
+            results.append(SplitResult("overall", [f for r in results for f in r.frames], cfg.frictions))
+    except (DatasetFileError, ConfigError, KeyError) as exc:
+        print(f"grasp-eval: error: {exc}", file=sys.stderr)
+        return 2
+    out = args.out or args.dump / "eval"
+    _write_outputs(out, results, cfg)
+    print((out / "results.md").read_text(), end="")
+    print(f"wrote {out}/results.json, results.md, ap_vs_mu.png, frames.csv")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
