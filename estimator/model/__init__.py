@@ -1,0 +1,1 @@
+"""Network modules of the grasp estimator (sparse convolution, backbone, heads, ...)."""
