@@ -1,0 +1,216 @@
+"""Calibration files: the hand-eye result YAML (written atomically, previous one kept) and capture folders.
+
+Hand-eye YAML (read by ``robot_app.kinematics.read_T_flange_camera``; only ``T_flange_camera`` is required):
+
+    T_flange_camera: 4x4 list, maps camera-frame points to the flange (Link6) frame [m]
+    translation_m: [x, y, z]
+    quaternion_xyzw: [x, y, z, w]          (scalar last)
+    method, pose_count, date, residuals, board_consistency, methods (every method's numbers), capture_dir
+
+A capture folder holds ``capture.yaml`` (board, intrinsics, nominal mount, one record per pose with its
+joints and flange pose) and per pose ``NNN_color.png`` (RGB saved as PNG) and ``NNN_depth.png`` (uint16 mm).
+``capture.yaml`` is rewritten atomically after every pose, so an interrupted run leaves a solvable folder.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+from numpy.typing import ArrayLike, NDArray
+
+from calibration.board import BoardSpec
+from calibration.solve import HandEyeResult, HandEyeSolution
+from estimator.config import ConfigError, load_config, to_dict
+from estimator.geometry import quat_xyzw_from_matrix
+from robot_app.backends.base import CameraIntrinsics, RGBDFrame
+
+__all__ = [
+    "CAPTURE_FILE",
+    "CaptureRecord",
+    "CaptureManifest",
+    "CaptureWriter",
+    "atomic_write_text",
+    "hand_eye_document",
+    "load_capture",
+    "read_color",
+    "write_hand_eye",
+]
+
+CAPTURE_FILE = "capture.yaml"
+BACKUP_SUFFIX = ".bak"
+
+
+def atomic_write_text(path: str | Path, text: str, *, keep_backup: bool = True) -> Path | None:
+    """Replace ``path`` with ``text`` so that readers see the old file or the new one, never a mix.
+
+    The text goes to a temporary file in the same folder, is fsynced, then renamed over ``path``; the
+    folder is fsynced after.  With ``keep_backup`` the previous file is first copied (atomically too) to
+    ``<path>.bak``.  On any error before the rename the old file is untouched and the temporary removed.
+
+    Returns:
+        The backup path, or None when there was no previous file (or no backup wanted).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    backup = None
+    if keep_backup and path.is_file():
+        backup = path.with_name(path.name + BACKUP_SUFFIX)
+        _replace_with(backup, path.read_bytes())
+    _replace_with(path, text.encode())
+    return backup
+
+
+def _replace_with(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    # The rename is durable only once the folder entry is on disk.
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def _floats(a: ArrayLike) -> list:
+    return np.round(np.asarray(a, dtype=np.float64), 9).tolist()
+
+
+def hand_eye_document(
+    result: HandEyeResult,
+    *,
+    solution: HandEyeSolution | None = None,
+    capture_dir: str | Path | None = None,
+    date: datetime.datetime | None = None,
+) -> dict:
+    """The YAML mapping for ``solution`` (default: the best), with every method's numbers beside it."""
+    chosen = solution or result.best
+    X = chosen.T_flange_camera
+    date = date or datetime.datetime.now(datetime.timezone.utc)
+    return {
+        "T_flange_camera": _floats(X),
+        "translation_m": _floats(X[:3, 3]),
+        "quaternion_xyzw": _floats(quat_xyzw_from_matrix(X[:3, :3])),
+        "method": chosen.method,
+        "pose_count": result.pose_count,
+        "date": date.isoformat(timespec="seconds"),
+        "residuals": to_dict(chosen.residuals),
+        "board_consistency": to_dict(chosen.consistency),
+        "methods": {
+            s.method: {"score_mm": round(s.score_mm, 6), "residuals": to_dict(s.residuals),
+                       "board_consistency": to_dict(s.consistency), "translation_m": _floats(s.T_flange_camera[:3, 3]),
+                       "quaternion_xyzw": _floats(quat_xyzw_from_matrix(s.T_flange_camera[:3, :3]))}
+            for s in result.solutions
+        },
+        "failed_methods": dict(result.failed),
+        "capture_dir": None if capture_dir is None else str(capture_dir),
+    }
+
+
+def write_hand_eye(path: str | Path, result: HandEyeResult, **document_kwargs) -> Path | None:
+    """Write ``hand_eye_document(result, ...)`` to ``path`` atomically; returns the backup of the old file."""
+    header = ("# Hand-eye calibration written by hand-eye-calibrate (do not edit by hand).\n"
+              "# T_flange_camera maps points in the camera (OpenCV: x right, y down, z forward) frame to the\n"
+              "# flange (Link6) frame, metres; quaternion order is (x, y, z, w).\n")
+    text = header + yaml.safe_dump(hand_eye_document(result, **document_kwargs), sort_keys=False)
+    return atomic_write_text(path, text)
+
+
+# --- capture folders ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CaptureRecord:
+    """One calibration pose: image files (relative to the folder), joints [rad], FK flange pose (4x4 list)."""
+
+    index: int
+    color: str
+    depth: str | None
+    q_rad: tuple[float, float, float, float, float, float]
+    T_base_flange: list[list[float]]
+
+    @property
+    def T_base_flange_array(self) -> NDArray[np.float64]:
+        return np.asarray(self.T_base_flange, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class CaptureManifest:
+    """``capture.yaml``: what is needed to re-solve offline."""
+
+    board: BoardSpec
+    intrinsics: CameraIntrinsics
+    T_flange_camera_nominal: list[list[float]]
+    records: list[CaptureRecord] = field(default_factory=list)
+
+
+def read_color(folder: str | Path, record: CaptureRecord) -> NDArray[np.uint8]:
+    """(H, W, 3) RGB image of ``record``; a missing or unreadable file is a ConfigError naming it."""
+    path = Path(folder) / record.color
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ConfigError("cannot read image", source=str(path))
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+class CaptureWriter:
+    """Saves every pose of a run into ``folder`` as it is taken."""
+
+    def __init__(
+        self, folder: str | Path, board: BoardSpec, intrinsics: CameraIntrinsics, T_flange_camera_nominal: ArrayLike
+    ) -> None:
+        self.folder = Path(folder)
+        if (self.folder / CAPTURE_FILE).exists():
+            raise FileExistsError(f"{self.folder} already holds a capture; choose a new folder")
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._manifest = CaptureManifest(board, intrinsics, _floats(T_flange_camera_nominal), [])
+        self._flush()
+
+    @property
+    def manifest(self) -> CaptureManifest:
+        return self._manifest
+
+    def add(self, frame: RGBDFrame, q: ArrayLike, T_base_flange: ArrayLike) -> CaptureRecord:
+        """Write the frame's images and append its record (capture.yaml is rewritten atomically)."""
+        index = len(self._manifest.records)
+        color, depth = f"{index:03d}_color.png", f"{index:03d}_depth.png"
+        if not cv2.imwrite(str(self.folder / color), cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR)):
+            raise OSError(f"could not write {self.folder / color}")
+        depth_mm = np.clip(np.rint(np.nan_to_num(frame.depth_m) * 1000.0), 0, 65535).astype(np.uint16)
+        if not cv2.imwrite(str(self.folder / depth), depth_mm):
+            raise OSError(f"could not write {self.folder / depth}")
+        record = CaptureRecord(index, color, depth, tuple(_floats(q)), _floats(T_base_flange))
+        self._manifest.records.append(record)
+        self._flush()
+        return record
+
+    def _flush(self) -> None:
+        atomic_write_text(self.folder / CAPTURE_FILE, yaml.safe_dump(to_dict(self._manifest), sort_keys=False),
+                          keep_backup=False)
+
+
+def load_capture(folder: str | Path) -> CaptureManifest:
+    """Read ``<folder>/capture.yaml``; errors name the file and key."""
+    path = Path(folder) / CAPTURE_FILE
+    if not path.is_file():
+        raise ConfigError(f"no {CAPTURE_FILE} here: not a capture folder", source=str(folder))
+    try:
+        return load_config(path, CaptureManifest)
+    except ValueError as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(str(exc), source=str(path), key="intrinsics") from None
