@@ -182,7 +182,8 @@ def make_mock_rig(model: RobotModel, board: BoardSpec, config: MockRigConfig) ->
     c, s = np.cos(config.board_yaw_rad), np.sin(config.board_yaw_rad)
     # Printed side up: the board's z (into the board) points down, its x along the yaw direction.
     R_base_board = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
-    T_base_board = make_transform(R_base_board, np.asarray(config.board_center_base_m) - R_base_board @ board.center_board)
+    origin = np.asarray(config.board_center_base_m) - R_base_board @ board.center_board
+    T_base_board = make_transform(R_base_board, origin)
     truth = MockRigTruth(model.T_flange_camera @ error, T_base_board)
     arm = MockArm(np.asarray(config.initial_q_rad, dtype=np.float64))
     return arm, MockBoardCamera(arm, model, truth, board, config), truth

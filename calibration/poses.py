@@ -182,8 +182,9 @@ def plan_pose_sequence(
     """Plan joint moves through ``camera_poses`` (N, 4, 4) from ``q_start``, dropping poses that fail a check.
 
     IK targets the ``camera`` frame of ``model`` (its configured mount), seeded from ``q_start`` (every pose is
-    a small change of the start view, so its solution lies near the start joints).  Each move is checked by ``check_limits`` and then ``safety_check``; a dropped pose leaves the next move
-    starting from the last kept one.  Finally a move back to ``q_start`` is planned and checked the same way
+    a small change of the start view, so its solution lies near the start joints).  Each move is checked by
+    ``check_limits`` and then ``safety_check``; a dropped pose leaves the next move starting from the last
+    kept one.  Finally a move back to ``q_start`` is planned and checked the same way
     (None when it fails: the caller decides).
     """
     q_start = np.asarray(q_start, dtype=np.float64)
@@ -200,8 +201,8 @@ def plan_pose_sequence(
     for index, T in enumerate(np.asarray(camera_poses, dtype=np.float64)):
         ik = model.ik(T, q_start, frame="camera")
         if not ik.success:
-            rejected.append(PoseRejection(index, RejectReason.IK_FAILED,
-                                          f"pos err {1000 * ik.pos_err_m:.2f} mm, rot err {np.degrees(ik.rot_err_rad):.2f} deg"))
+            detail = f"pos err {1000 * ik.pos_err_m:.2f} mm, rot err {np.degrees(ik.rot_err_rad):.2f} deg"
+            rejected.append(PoseRejection(index, RejectReason.IK_FAILED, detail))
             continue
         step = float(np.max(np.abs(ik.q - q_start)))
         if step > config.max_joint_step_rad:
