@@ -1,0 +1,219 @@
+"""Sockets of the Dobot backend: a request/reply command channel and the feedback reader thread.
+
+Every socket operation has a timeout, failures become typed faults (``RobotConnectionError``,
+``RobotTimeout``), and nothing reconnects on its own: a broken link stays broken until the
+owner disconnects and connects again.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import socket
+import threading
+import time
+
+from robot_app.backends.base import RobotConnectionError, RobotTimeout
+from robot_app.backends.dobot.protocol import (
+    FEEDBACK_PACKET_SIZE,
+    Feedback,
+    ProtocolVersion,
+    Reply,
+    ReplyFramer,
+    error_for_code,
+    parse_feedback,
+    parse_reply,
+)
+
+__all__ = ["CommandChannel", "FeedbackReader", "open_socket"]
+
+log = logging.getLogger(__name__)
+
+
+def open_socket(host: str, port: int, timeout_s: float, role: str) -> socket.socket:
+    """TCP connection to ``host:port`` within ``timeout_s``; Nagle off (ServoJ latency)."""
+    try:
+        sock = socket.create_connection((host, port), timeout=timeout_s)
+    except OSError as exc:
+        raise RobotConnectionError(f"cannot connect to the {role} port {host}:{port}: {exc}") from exc
+    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    return sock
+
+
+def _close(sock: socket.socket) -> None:
+    # shutdown() first: it wakes a thread blocked in recv() on this socket, close() alone may not.
+    with contextlib.suppress(OSError):
+        sock.shutdown(socket.SHUT_RDWR)
+    sock.close()
+
+
+class CommandChannel:
+    """One request/reply text connection (dashboard 29999 or V3 motion 30003), thread-safe.
+
+    ``request`` sends a command, reads until its ``;``-terminated reply and raises the typed
+    fault for a non-zero ErrorID.  A send error, a closed peer or a reply timeout marks the
+    channel broken, because a late reply would otherwise be taken as the answer to the next
+    command; later requests then raise RobotConnectionError at once.
+    """
+
+    def __init__(self, sock: socket.socket, role: str, reply_timeout_s: float) -> None:
+        self._sock = sock
+        self.role = role
+        self.reply_timeout_s = reply_timeout_s
+        self._framer = ReplyFramer()
+        self._lock = threading.Lock()
+        self._broken: str | None = None
+
+    @property
+    def broken(self) -> str | None:
+        """Why the channel is unusable, or None while it works."""
+        return self._broken
+
+    def request(self, command: str, timeout_s: float | None = None) -> Reply:
+        """Send ``command`` and return its reply (ErrorID 0).
+
+        Raises:
+            RobotConnectionError: the link is (or just became) broken.
+            RobotTimeout: no complete reply within ``timeout_s`` (default ``reply_timeout_s``).
+            RobotAlarm / RobotEStop / RobotPowerOff / RobotCommandError: ErrorID != 0.
+        """
+        reply = self.request_raw(command, timeout_s)
+        if not reply.ok:
+            raise error_for_code(command, reply.code)
+        return reply
+
+    def request_raw(self, command: str, timeout_s: float | None = None) -> Reply:
+        """Like :meth:`request` but returns a reply with any ErrorID instead of raising for it."""
+        timeout = self.reply_timeout_s if timeout_s is None else timeout_s
+        with self._lock:
+            if self._broken:
+                raise RobotConnectionError(f"{self.role} link is broken ({self._broken}); reconnect")
+            deadline = time.monotonic() + timeout
+            try:
+                self._sock.settimeout(timeout)
+                self._sock.sendall(command.encode("ascii"))
+                while (text := self._framer.pop()) is None:
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        raise TimeoutError
+                    self._sock.settimeout(remaining)
+                    data = self._sock.recv(4096)
+                    if not data:
+                        raise ConnectionResetError("peer closed the connection")
+                    self._framer.feed(data)
+            except TimeoutError:
+                self._broken = f"no reply to {command!r} within {timeout:.3g} s"
+                raise RobotTimeout(f"{self.role}: {self._broken}") from None
+            except RobotConnectionError as exc:  # ProtocolError from the framer
+                self._broken = str(exc)
+                raise
+            except OSError as exc:
+                self._broken = f"{type(exc).__name__}: {exc}"
+                raise RobotConnectionError(f"{self.role} link failed during {command!r}: {exc}") from exc
+            try:
+                reply = parse_reply(text)
+            except RobotConnectionError as exc:
+                self._broken = str(exc)
+                raise
+        log.debug("%s %s -> %s", self.role, command, text)
+        return reply
+
+    def close(self) -> None:
+        self._broken = self._broken or "closed"
+        _close(self._sock)
+
+
+class FeedbackReader:
+    """Reads the 1440-byte feedback stream in a thread and keeps the latest packet.
+
+    The reader reads exactly one packet at a time (recv until 1440 bytes), validates it and
+    publishes it under a condition variable.  A closed stream, a bad packet or
+    ``timeout_s`` without a packet ends the thread; every later access raises that fault
+    as RobotConnectionError.
+    """
+
+    def __init__(self, sock: socket.socket, protocol: ProtocolVersion, timeout_s: float) -> None:
+        self._sock = sock
+        self._protocol = protocol
+        self.timeout_s = timeout_s
+        self._cond = threading.Condition()
+        self._latest: Feedback | None = None
+        self._received_at = 0.0
+        self._count = 0
+        self._error: RobotConnectionError | None = None
+        self._stopping = False
+        self._thread = threading.Thread(target=self._run, name="dobot-feedback", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _recv_packet(self) -> bytes:
+        buf = bytearray()
+        while len(buf) < FEEDBACK_PACKET_SIZE:
+            chunk = self._sock.recv(FEEDBACK_PACKET_SIZE - len(buf))
+            if not chunk:
+                raise ConnectionResetError("the controller closed the feedback connection")
+            buf.extend(chunk)
+        return bytes(buf)
+
+    def _run(self) -> None:
+        self._sock.settimeout(self.timeout_s)
+        try:
+            while True:
+                fb = parse_feedback(self._recv_packet(), self._protocol)
+                with self._cond:
+                    self._latest = fb
+                    self._received_at = time.monotonic()
+                    self._count += 1
+                    self._cond.notify_all()
+        except (OSError, RobotConnectionError) as exc:
+            if isinstance(exc, TimeoutError):
+                reason = f"no feedback packet for {self.timeout_s:.3g} s"
+            else:
+                reason = str(exc)
+            with self._cond:
+                if not self._stopping:
+                    log.warning("feedback stream lost: %s", reason)
+                self._error = RobotConnectionError(f"feedback stream lost: {reason}")
+                self._cond.notify_all()
+
+    def _checked_latest(self) -> Feedback:
+        # Caller holds self._cond.
+        if self._error is not None:
+            raise self._error
+        if self._latest is None:
+            raise RobotConnectionError("no feedback packet received yet")
+        age_s = time.monotonic() - self._received_at
+        if age_s > self.timeout_s:
+            raise RobotConnectionError(f"feedback is stale (last packet {age_s:.3f} s ago)")
+        return self._latest
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def latest(self) -> Feedback:
+        """The newest packet; raises RobotConnectionError if the feed died, is stale or never started."""
+        with self._cond:
+            return self._checked_latest()
+
+    def wait_next(self, timeout_s: float) -> Feedback:
+        """Block for a packet newer than the current one (at most ``timeout_s``)."""
+        with self._cond:
+            count = self._count
+            deadline = time.monotonic() + timeout_s
+            while self._count == count:
+                if self._error is not None:
+                    raise self._error
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise RobotConnectionError(f"no feedback packet within {timeout_s:.3g} s")
+                self._cond.wait(remaining)
+            return self._checked_latest()
+
+    def stop(self, join_timeout_s: float = 2.0) -> None:
+        with self._cond:
+            self._stopping = True
+        _close(self._sock)
+        if self._thread.is_alive():
+            self._thread.join(join_timeout_s)
