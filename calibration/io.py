@@ -88,8 +88,29 @@ def _replace_with(path: Path, data: bytes) -> None:
         os.close(dir_fd)
 
 
+class _Dumper(yaml.SafeDumper):
+    """Lists of plain numbers/strings in flow style: a 4x4 matrix reads as four rows."""
+
+
+def _represent_list(dumper: yaml.SafeDumper, data: list) -> yaml.Node:
+    flow = all(isinstance(v, (int, float, str, bool)) or v is None for v in data)
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=flow)
+
+
+_Dumper.add_representer(list, _represent_list)
+
+
+def _dump(data: dict) -> str:
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, width=120)
+
+
 def _floats(a: ArrayLike) -> list:
     return np.round(np.asarray(a, dtype=np.float64), 9).tolist()
+
+
+def _stats(stats: object) -> dict:
+    """A statistics dataclass as a mapping, floats rounded to 6 digits (nm / micro-degrees: plenty)."""
+    return {k: round(v, 6) if isinstance(v, float) else v for k, v in to_dict(stats).items()}
 
 
 def hand_eye_document(
@@ -110,11 +131,11 @@ def hand_eye_document(
         "method": chosen.method,
         "pose_count": result.pose_count,
         "date": date.isoformat(timespec="seconds"),
-        "residuals": to_dict(chosen.residuals),
-        "board_consistency": to_dict(chosen.consistency),
+        "residuals": _stats(chosen.residuals),
+        "board_consistency": _stats(chosen.consistency),
         "methods": {
-            s.method: {"score_mm": round(s.score_mm, 6), "residuals": to_dict(s.residuals),
-                       "board_consistency": to_dict(s.consistency), "translation_m": _floats(s.T_flange_camera[:3, 3]),
+            s.method: {"score_mm": round(s.score_mm, 6), "residuals": _stats(s.residuals),
+                       "board_consistency": _stats(s.consistency), "translation_m": _floats(s.T_flange_camera[:3, 3]),
                        "quaternion_xyzw": _floats(quat_xyzw_from_matrix(s.T_flange_camera[:3, :3]))}
             for s in result.solutions
         },
@@ -128,7 +149,7 @@ def write_hand_eye(path: str | Path, result: HandEyeResult, **document_kwargs) -
     header = ("# Hand-eye calibration written by hand-eye-calibrate (do not edit by hand).\n"
               "# T_flange_camera maps points in the camera (OpenCV: x right, y down, z forward) frame to the\n"
               "# flange (Link6) frame, metres; quaternion order is (x, y, z, w).\n")
-    text = header + yaml.safe_dump(hand_eye_document(result, **document_kwargs), sort_keys=False)
+    text = header + _dump(hand_eye_document(result, **document_kwargs))
     return atomic_write_text(path, text)
 
 
@@ -199,8 +220,7 @@ class CaptureWriter:
         return record
 
     def _flush(self) -> None:
-        atomic_write_text(self.folder / CAPTURE_FILE, yaml.safe_dump(to_dict(self._manifest), sort_keys=False),
-                          keep_backup=False)
+        atomic_write_text(self.folder / CAPTURE_FILE, _dump(to_dict(self._manifest)), keep_backup=False)
 
 
 def load_capture(folder: str | Path) -> CaptureManifest:

@@ -8,7 +8,9 @@ the arm's current joints (FK of the robot model) with blur and pixel noise; its 
 
 from __future__ import annotations
 
+import contextlib
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +32,7 @@ from robot_app.backends.base import (
 from robot_app.kinematics import RobotModel
 from robot_app.trajectory import Trajectory
 
-__all__ = ["MockArm", "MockBoardCamera", "MockRigConfig", "MockRigTruth", "make_mock_rig"]
+__all__ = ["MockArm", "MockBoardCamera", "MockRigConfig", "MockRigTruth", "make_mock_rig", "mock_devices"]
 
 _ROBOT_MODE_ENABLED = 5
 _PRINT_MARGIN_M = 0.01
@@ -187,3 +189,12 @@ def make_mock_rig(model: RobotModel, board: BoardSpec, config: MockRigConfig) ->
     truth = MockRigTruth(model.T_flange_camera @ error, T_base_board)
     arm = MockArm(np.asarray(config.initial_q_rad, dtype=np.float64))
     return arm, MockBoardCamera(arm, model, truth, board, config), truth
+
+
+@contextlib.contextmanager
+def mock_devices(model: RobotModel, board: BoardSpec, config: MockRigConfig) -> Iterator[tuple[MockArm,
+                                                                                              MockBoardCamera, None]]:
+    """Connected (arm, camera, safety_check) of a mock rig, disconnected on exit; the CLI's mock backend."""
+    arm, camera, _truth = make_mock_rig(model, board, config)
+    with arm, camera:
+        yield arm, camera, None

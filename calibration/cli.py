@@ -1,0 +1,230 @@
+"""``hand-eye-calibrate``: eye-in-hand calibration of the wrist camera (``T_flange_camera``) with a ChArUco board.
+
+Examples::
+
+    hand-eye-calibrate board --out board.png --squares 7x5 --square-mm 30 --marker-mm 22 --dict DICT_5X5_100
+    hand-eye-calibrate run --config configs/calibration/cr5_d435.yaml --backend mock
+    hand-eye-calibrate run --config configs/calibration/cr5_d435.yaml --backend real
+    hand-eye-calibrate solve --from runs/calibration/20260101-120000
+
+``run`` moves through the pose set, saves every image and robot pose to a capture folder, solves with all
+five OpenCV methods, prints their residuals and writes the best to the config's ``output_file``
+(atomically, the previous file kept as ``<file>.bak``).  ``solve`` re-solves a capture folder offline.
+Exit codes: 0 written (or ``--dry-run``), 1 calibration failed, 2 bad config or command line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import logging
+import sys
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Literal
+
+from calibration.board import BoardSpec, write_board
+from calibration.detection import DetectionConfig
+from calibration.io import write_hand_eye
+from calibration.mock import MockRigConfig
+from calibration.poses import PoseSetConfig
+from calibration.procedure import CalibrationError, CalibrationOutcome, run_calibration, solve_capture
+from calibration.solve import DegeneratePoseSetError
+from estimator.config import ConfigError, check, load_config
+
+__all__ = ["CalibrationConfig", "DEFAULT_CONFIG", "load_calibration_config", "main"]
+
+DEFAULT_CONFIG = Path("configs/calibration/cr5_d435.yaml")
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """``configs/calibration/*.yaml``.  Paths are relative to that file, except ``capture_root`` (working dir).
+
+    Attributes:
+        robot_config: the robot model YAML; its ``camera_mount`` (or current hand-eye file) aims the poses.
+        board: the printed board (measure the squares on the print).
+        start_q_rad: a joint configuration whose camera faces the board; None = the arm's current joints.
+        poses: the pose set; detection: frame acceptance thresholds.
+        output_file: where the result goes (the robot config's ``hand_eye_file`` should name the same file).
+        capture_root: capture folders ``<capture_root>/<UTC timestamp>`` go here.
+        settle_s: wait after each motion before the capture on the real robot [s] (the mock does not shake);
+            frame_timeout_s: camera read timeout [s].
+        backend: ``mock`` (``mock`` section) or ``real`` (devices and safety limits of ``app_config``).
+        app_config: an app YAML (``configs/app/*.yaml``) naming the real robot and camera and the safety limits.
+        mock: the mock rig (board pose, true camera mount, intrinsics, image noise).
+    """
+
+    robot_config: Path
+    board: BoardSpec
+    start_q_rad: tuple[float, float, float, float, float, float] | None = None
+    poses: PoseSetConfig = field(default_factory=PoseSetConfig)
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
+    output_file: Path = Path("hand_eye.yaml")
+    capture_root: Path = Path("runs/calibration")
+    settle_s: float = 0.5
+    frame_timeout_s: float = 5.0
+    backend: Literal["mock", "real"] = "mock"
+    app_config: Path | None = None
+    mock: MockRigConfig | None = None
+
+    def __post_init__(self) -> None:
+        check(0.0 <= self.settle_s <= 10.0, "settle_s", f"must be in [0, 10] s, got {self.settle_s}")
+        check(0.1 <= self.frame_timeout_s <= 60.0, "frame_timeout_s", f"must be in [0.1, 60] s, got {self.frame_timeout_s}")
+        check(self.backend != "mock" or self.mock is not None, "mock", "required when backend is mock")
+        check(self.backend != "real" or self.app_config is not None, "app_config", "required when backend is real")
+
+
+def load_calibration_config(path: str | Path) -> CalibrationConfig:
+    """Load a calibration YAML and resolve its file paths against its folder."""
+    path = Path(path)
+    cfg = load_config(path, CalibrationConfig)
+    base = path.resolve().parent
+
+    def resolve(p: Path | None) -> Path | None:
+        return None if p is None or p.is_absolute() else (base / p).resolve()
+
+    robot_config = resolve(cfg.robot_config)
+    if not robot_config.is_file():
+        raise ConfigError(f"file not found: {robot_config}", source=str(path), key="robot_config")
+    return replace(cfg, robot_config=robot_config, output_file=resolve(cfg.output_file),
+                   app_config=resolve(cfg.app_config))
+
+
+def _squares(text: str) -> tuple[int, int]:
+    try:
+        x, y = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected COLSxROWS such as 7x5, got {text!r}") from None
+    return x, y
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hand-eye-calibrate", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="Workflow: README section 'Hand-eye calibration'.")
+    p.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    b = sub.add_parser("board", help="write a printable ChArUco board (PNG) and its parameters (YAML beside it)")
+    b.add_argument("--out", type=Path, required=True, help="output PNG; the spec goes to the same name with .yaml")
+    b.add_argument("--squares", type=_squares, default=(7, 5), help="squares along x and y (default 7x5)")
+    b.add_argument("--square-mm", type=float, default=30.0, help="square side [mm] (default 30)")
+    b.add_argument("--marker-mm", type=float, default=22.0, help="marker side [mm] (default 22)")
+    b.add_argument("--dict", default="DICT_5X5_100", help="ArUco dictionary (default DICT_5X5_100)")
+    b.add_argument("--legacy", action="store_true", help="pre-OpenCV-4.6 layout (old or calib.io boards)")
+    b.add_argument("--dpi", type=float, default=300.0, help="printer resolution (default 300)")
+    b.add_argument("--margin-mm", type=float, default=10.0, help="white margin around the board [mm] (default 10)")
+
+    r = sub.add_parser("run", help="move, capture, solve and write the calibration")
+    r.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help=f"calibration YAML (default {DEFAULT_CONFIG})")
+    r.add_argument("--backend", choices=["mock", "real"], default=None, help="override the config's backend")
+    r.add_argument("--capture-dir", type=Path, default=None, help="capture folder (default <capture_root>/<UTC time>)")
+    r.add_argument("--out", type=Path, default=None, help="override the config's output_file")
+    r.add_argument("--dry-run", action="store_true", help="solve and report, write no calibration file")
+    r.add_argument("--yes", action="store_true", help="real robot: do not ask before moving")
+
+    s = sub.add_parser("solve", help="re-solve a capture folder offline")
+    s.add_argument("--from", dest="capture_dir", type=Path, required=True, help="capture folder of an earlier run")
+    s.add_argument("--config", type=Path, default=DEFAULT_CONFIG,
+                   help=f"calibration YAML for detection thresholds and output_file (default {DEFAULT_CONFIG})")
+    s.add_argument("--out", type=Path, default=None, help="override the config's output_file")
+    s.add_argument("--dry-run", action="store_true", help="report only, write no calibration file")
+    return p
+
+
+def _board(args: argparse.Namespace) -> int:
+    spec = BoardSpec(squares_x=args.squares[0], squares_y=args.squares[1], square_length_m=args.square_mm / 1000.0,
+                     marker_length_m=args.marker_mm / 1000.0, dictionary=args.dict, legacy_pattern=args.legacy)
+    try:
+        printed = write_board(spec, args.out, dpi=args.dpi, margin_m=args.margin_mm / 1000.0)
+    except ValueError as exc:
+        raise ConfigError(str(exc), source="command line") from None
+    w, h = printed.printed_size_mm
+    print(f"wrote {printed.image_path} ({printed.image_size_px[0]} x {printed.image_size_px[1]} px, print at actual "
+          f"size: {w:.1f} x {h:.1f} mm) and {printed.spec_path}")
+    print(f"after printing, measure a square: it must be {args.square_mm:.2f} mm; put the measured value into the "
+          "calibration config's board.square_length_m")
+    return 0
+
+
+def _ask(message: str) -> bool:
+    return input(f"{message}: the robot will move. Workspace clear, e-stop at hand? [y/N] ").strip().lower() == "y"
+
+
+def _run(args: argparse.Namespace) -> int:
+    from robot_app.kinematics import RobotConfig, RobotModel
+
+    cfg = load_calibration_config(args.config)
+    if args.backend is not None:
+        cfg = replace(cfg, backend=args.backend)
+    output = (args.out or cfg.output_file).resolve()
+    model = RobotModel.from_config(cfg.robot_config)
+    _warn_if_app_reads_elsewhere(cfg.robot_config, load_config(cfg.robot_config, RobotConfig).hand_eye_file, output)
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d-%H%M%S")
+    capture_dir = args.capture_dir or cfg.capture_root / stamp
+    with _devices(cfg, model) as (robot, camera, safety_check):
+        start_q = cfg.start_q_rad if cfg.start_q_rad is not None else robot.joint_positions()
+        outcome = run_calibration(
+            robot, camera, model, board=cfg.board, start_q=start_q, poses=cfg.poses, detection=cfg.detection,
+            capture_dir=capture_dir, settle_s=cfg.settle_s if cfg.backend == "real" else 0.0,
+            frame_timeout_s=cfg.frame_timeout_s,
+            safety_check=safety_check, confirm=None if (cfg.backend == "mock" or args.yes) else _ask,
+        )
+    return _report(outcome, None if args.dry_run else output)
+
+
+def _solve(args: argparse.Namespace) -> int:
+    cfg = load_calibration_config(args.config)
+    outcome = solve_capture(args.capture_dir, cfg.detection)
+    return _report(outcome, None if args.dry_run else (args.out or cfg.output_file))
+
+
+def _report(outcome: CalibrationOutcome, output: Path | None) -> int:
+    print(outcome.summary())
+    if output is None:
+        print("dry run: no calibration file written")
+        return 0
+    backup = write_hand_eye(output, outcome.result, capture_dir=outcome.capture_dir)
+    print(f"wrote {output}" + (f" (previous calibration kept as {backup})" if backup else ""))
+    return 0
+
+
+def _warn_if_app_reads_elsewhere(robot_config: Path, hand_eye_file: Path | None, output: Path) -> None:
+    reads = None if hand_eye_file is None else (robot_config.parent / hand_eye_file).resolve()
+    if reads != output:
+        print(f"warning: the robot config {robot_config} reads the calibration from {reads}, but this run writes "
+              f"{output}; set its hand_eye_file so that the app uses the new calibration", file=sys.stderr)
+
+
+def _devices(cfg: CalibrationConfig, model):
+    """Context manager yielding connected (robot, camera, safety_check) for the config's backend."""
+    if cfg.backend == "mock":
+        from calibration.mock import mock_devices
+
+        return mock_devices(model, cfg.board, cfg.mock)
+    from calibration.real import real_devices
+
+    return real_devices(cfg.app_config, model)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
+    handlers = {"board": _board, "run": _run, "solve": _solve}
+    try:
+        return handlers[args.command](args)
+    except ConfigError as exc:
+        print(f"hand-eye-calibrate: config error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except (CalibrationError, DegeneratePoseSetError) as exc:
+        print(f"hand-eye-calibrate: calibration failed: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())
