@@ -74,7 +74,8 @@ class CalibrationConfig:
 
     def __post_init__(self) -> None:
         check(0.0 <= self.settle_s <= 10.0, "settle_s", f"must be in [0, 10] s, got {self.settle_s}")
-        check(0.1 <= self.frame_timeout_s <= 60.0, "frame_timeout_s", f"must be in [0.1, 60] s, got {self.frame_timeout_s}")
+        check(0.1 <= self.frame_timeout_s <= 60.0, "frame_timeout_s",
+              f"must be in [0.1, 60] s, got {self.frame_timeout_s}")
         check(self.backend != "mock" or self.mock is not None, "mock", "required when backend is mock")
         check(self.backend != "real" or self.app_config is not None, "app_config", "required when backend is real")
 
