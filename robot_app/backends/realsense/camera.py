@@ -150,7 +150,10 @@ class RealSenseCamera(Camera):
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
-        """Intrinsics of the frames ``read()`` returns (the colour stream's when aligned to colour)."""
+        """Pinhole intrinsics of the frames ``read()`` returns (the colour stream's when aligned to colour).
+
+        librealsense's distortion model and coefficients are dropped (CameraIntrinsics is pinhole only).
+        """
         self._require_connected()
         return self._intrinsics
 
@@ -271,16 +274,19 @@ class RealSenseCamera(Camera):
 
     def _process(self, frameset: Any) -> RGBDFrame:
         """librealsense frameset -> filters -> alignment -> RGBDFrame (copied out of librealsense's buffers)."""
-        frames = frameset
-        for block in self._filters:
-            frames = block.process(frames)
-        frames = self._align.process(frames.as_frameset())
-        depth, color = frames.get_depth_frame(), frames.get_color_frame()
-        if not depth or not color:
-            raise CameraError(f"RealSense {self._serial}: frameset lacks depth or colour")
-        depth_m = np.asanyarray(depth.get_data()).astype(np.float32) * np.float32(self._depth_scale_m)
-        rgb = np.array(np.asanyarray(color.get_data()), dtype=np.uint8, copy=True)
-        k = depth.profile.as_video_stream_profile().get_intrinsics()
+        try:
+            frames = frameset
+            for block in self._filters:
+                frames = block.process(frames)
+            frames = self._align.process(frames.as_frameset())
+            depth, color = frames.get_depth_frame(), frames.get_color_frame()
+            if not depth or not color:
+                raise CameraError(f"RealSense {self._serial}: frameset lacks depth or colour")
+            depth_m = np.asanyarray(depth.get_data()).astype(np.float32) * np.float32(self._depth_scale_m)
+            rgb = np.array(np.asanyarray(color.get_data()), dtype=np.uint8, copy=True)
+            k = depth.profile.as_video_stream_profile().get_intrinsics()
+        except RuntimeError as exc:
+            raise CameraError(f"RealSense {self._serial}: frame processing failed: {exc}") from exc
         intrinsics = CameraIntrinsics(k.width, k.height, k.fx, k.fy, k.ppx, k.ppy)
         return RGBDFrame(rgb, depth_m, intrinsics, self._stamp_s(color))
 
