@@ -7,10 +7,9 @@ of that context instead of the system's.
 
 Example::
 
-    from estimator.config import load_config
     from robot_app.backends.realsense import RealSenseCamera, RealSenseConfig
 
-    with RealSenseCamera(load_config("configs/camera/d435.yaml", RealSenseConfig)) as camera:
+    with RealSenseCamera(RealSenseConfig(serial=None)) as camera:   # or load_config(yaml, RealSenseConfig)
         frame = camera.read(timeout_s=2.0)   # RGBDFrame: RGB uint8, depth float32 [m]
 """
 
