@@ -80,7 +80,7 @@ class RunLog:
             raise FileExistsError(f"{self.events_path} exists: refusing to mix two runs in one folder")
         (self.run_dir / "frames").mkdir(exist_ok=True)
         (self.run_dir / "candidates").mkdir(exist_ok=True)
-        self._file = open(self.events_path, "a")
+        self._file = open(self.events_path, "a")  # noqa: SIM115 - held open for the run, closed in close()
         self._t0 = time.monotonic()
 
     @staticmethod

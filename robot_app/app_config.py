@@ -1,0 +1,251 @@
+"""The clutter-removal application's config tree (``configs/app/*.yaml``).
+
+Paths inside an app config are relative to that file.  Backends are tagged unions: ``type``
+names the backend and the section of the same name holds its settings, e.g.::
+
+    robot: {type: dobot, dobot: {host: 192.168.5.1, protocol: v4}}
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from estimator.config import ConfigError, check, load_config
+
+__all__ = [
+    "AppConfig",
+    "EstimatorSpec",
+    "ObservationConfig",
+    "SafetyConfig",
+    "SelectionConfig",
+    "StopConfig",
+    "WorkspaceConfig",
+    "load_app_config",
+]
+
+
+@dataclass(frozen=True)
+class WorkspaceConfig:
+    """The table area to clear, in the robot base frame.
+
+    Attributes:
+        center_base_m: point on the table surface at the workspace centre [m].
+        size_m: x and y extent of the area [m] (VGN/GIGA: 0.3 x 0.3).
+        height_m: height above the table that still belongs to the workspace [m].
+        min_object_height_m: points lower than this above the table count as table [m].
+        min_object_points: fewer object points than this in the reference view means "empty".
+    """
+
+    center_base_m: tuple[float, float, float] = (0.45, 0.0, 0.0)
+    size_m: tuple[float, float] = (0.3, 0.3)
+    height_m: float = 0.25
+    min_object_height_m: float = 0.008
+    min_object_points: int = 80
+
+    def __post_init__(self) -> None:
+        check(all(s > 0 for s in self.size_m), "size_m", f"must be > 0, got {list(self.size_m)}")
+        check(self.height_m > 0, "height_m", f"must be > 0, got {self.height_m}")
+        check(self.min_object_height_m >= 0, "min_object_height_m", "must be >= 0")
+        check(self.min_object_points >= 1, "min_object_points", "must be >= 1")
+
+    @property
+    def table_z_m(self) -> float:
+        return self.center_base_m[2]
+
+    def box(self, margin_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) corners (3,) in base of the workspace volume grown by ``margin_m`` in x/y."""
+        c = np.asarray(self.center_base_m)
+        half = np.array([self.size_m[0] / 2 + margin_m, self.size_m[1] / 2 + margin_m])
+        lo = np.array([c[0] - half[0], c[1] - half[1], c[2]])
+        hi = np.array([c[0] + half[0], c[1] + half[1], c[2] + self.height_m])
+        return lo, hi
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """Camera poses for the two views.
+
+    Attributes:
+        ref_height_m: reference camera height above the workspace centre, looking down [m].
+        aux_offsets_m: auxiliary camera positions relative to the workspace centre (base axes) [m],
+            tried in order until one is reachable; each looks at the centre.
+        image_up_base: base direction that appears "up" in the reference image.
+        use_aux: false runs single-view (the estimator then gets no auxiliary cloud).
+    """
+
+    ref_height_m: float = 0.6
+    aux_offsets_m: list[tuple[float, float, float]] = field(
+        default_factory=lambda: [(0.15, -0.25, 0.28), (-0.1, -0.3, 0.26), (0.15, 0.25, 0.28)]
+    )
+    image_up_base: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    use_aux: bool = True
+
+    def __post_init__(self) -> None:
+        check(0.2 <= self.ref_height_m <= 1.0, "ref_height_m", f"must be in [0.2, 1.0] m, got {self.ref_height_m}")
+        check(not self.use_aux or len(self.aux_offsets_m) > 0, "aux_offsets_m", "needs at least one candidate")
+        for i, off in enumerate(self.aux_offsets_m):
+            check(off[2] > 0.1, f"aux_offsets_m[{i}]", f"camera must be > 0.1 m above the table, got z={off[2]}")
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    """How candidates become one executed grasp.
+
+    Attributes:
+        max_candidates: candidates tried (best score first) before giving up on a cycle.
+        width_margin_m: grasps wider than the gripper opening minus this are dropped.
+        min_score: candidates scoring below this are dropped.
+        max_tilt_deg: largest angle between the approach and straight down.
+        workspace_margin_m: grasp centres may lie this far outside the workspace area.
+        collision_check: test the approach against the observed cloud of both views.
+        collision_voxel_m: the scene cloud is voxel-downsampled to this size for that test.
+    """
+
+    max_candidates: int = 30
+    width_margin_m: float = 0.005
+    min_score: float = 0.0
+    max_tilt_deg: float = 60.0
+    workspace_margin_m: float = 0.02
+    collision_check: bool = True
+    collision_voxel_m: float = 0.004
+
+    def __post_init__(self) -> None:
+        check(self.max_candidates >= 1, "max_candidates", "must be >= 1")
+        check(0 < self.max_tilt_deg <= 90, "max_tilt_deg", f"must be in (0, 90], got {self.max_tilt_deg}")
+        check(self.collision_voxel_m > 0, "collision_voxel_m", "must be > 0")
+
+
+@dataclass(frozen=True)
+class StopConfig:
+    """When a run ends (VGN protocol: two consecutive failures)."""
+
+    max_attempts: int = 20
+    max_consecutive_failures: int = 2
+
+    def __post_init__(self) -> None:
+        check(self.max_attempts >= 1, "max_attempts", "must be >= 1")
+        check(self.max_consecutive_failures >= 1, "max_consecutive_failures", "must be >= 1")
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Limits enforced by the safety layer on every trajectory sample.
+
+    Attributes:
+        limit_margin: fraction of the robot's velocity/acceleration limits allowed (<= 1).
+        speed_factor_cap_percent: highest controller speed factor the app may set.
+        tcp_box_margin_m: the TCP may leave the workspace volume by this much in x/y ...
+        tcp_box_height_m: ... and rise to this height above the table.
+        table_clearance_m: the TCP must stay this far above the table plane.
+        start_tolerance_rad: a trajectory must start this close to the measured joints.
+    """
+
+    limit_margin: float = 1.0
+    speed_factor_cap_percent: int = 50
+    tcp_box_margin_m: float = 0.45
+    tcp_box_height_m: float = 1.0
+    table_clearance_m: float = 0.002
+    start_tolerance_rad: float = 0.01
+
+    def __post_init__(self) -> None:
+        check(0 < self.limit_margin <= 1.0, "limit_margin", f"must be in (0, 1], got {self.limit_margin}")
+        check(1 <= self.speed_factor_cap_percent <= 100, "speed_factor_cap_percent", "must be in [1, 100]")
+        check(self.tcp_box_margin_m >= 0, "tcp_box_margin_m", "must be >= 0")
+        check(self.tcp_box_height_m > 0, "tcp_box_height_m", "must be > 0")
+        check(self.table_clearance_m >= 0, "table_clearance_m", "must be >= 0")
+        check(self.start_tolerance_rad > 0, "start_tolerance_rad", "must be > 0")
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """Which grasp estimator runs.
+
+    Attributes:
+        type: ``model_free`` (antipodal sampling on the observed clouds) or ``learned`` (a checkpoint).
+        checkpoint: path of a crossgrasp checkpoint (``learned``), relative to the app config.
+        device: torch device for ``learned``.
+        seed: seed of the estimator's sampling.
+        max_grasps: candidates returned per cycle.
+    """
+
+    type: Literal["model_free", "learned"] = "model_free"
+    checkpoint: Path | None = None
+    device: str = "cpu"
+    seed: int = 0
+    max_grasps: int = 50
+
+    def __post_init__(self) -> None:
+        check(self.type != "learned" or self.checkpoint is not None, "checkpoint", "required when type is learned")
+        check(self.max_grasps >= 1, "max_grasps", "must be >= 1")
+
+
+@dataclass(frozen=True)
+class BackendSpec:
+    """A backend choice: ``type`` plus that backend's settings as a mapping (validated by the factory)."""
+
+    type: str
+    settings: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class AppConfig:
+    """One clutter-removal set-up.
+
+    Attributes:
+        robot_config: the robot model YAML (``configs/robot/cr5.yaml``).
+        backend: ``mock`` (simulated world) or ``real`` (the lab robot; needs confirmation to move).
+        robot, camera, gripper: real backends (ignored by ``mock``).
+        mock: mock-world settings (ignored by ``real``).
+        drop_q_rad: joint configuration above the drop zone.
+        speed_factor_percent: controller speed factor for real robots.
+        controller_period_s: trajectory sampling period.
+        run_root: where ``runs/<timestamp>`` folders go (relative to the working directory).
+    """
+
+    robot_config: Path
+    backend: Literal["mock", "real"] = "mock"
+    robot: BackendSpec | None = None
+    camera: BackendSpec | None = None
+    gripper: BackendSpec | None = None
+    mock: dict = field(default_factory=dict)
+    estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
+    workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    selection: SelectionConfig = field(default_factory=SelectionConfig)
+    stop: StopConfig = field(default_factory=StopConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    drop_q_rad: tuple[float, float, float, float, float, float] = (-1.2, -0.3, -1.6, -1.2, 1.5708, 0.0)
+    speed_factor_percent: int = 30
+    controller_period_s: float = 0.008
+    run_root: Path = Path("runs")
+
+    def __post_init__(self) -> None:
+        if self.backend == "real":
+            for name in ("robot", "camera", "gripper"):
+                check(getattr(self, name) is not None, name, "required when backend is real")
+        check(1 <= self.speed_factor_percent <= 100, "speed_factor_percent", "must be in [1, 100]")
+        check(self.speed_factor_percent <= self.safety.speed_factor_cap_percent, "speed_factor_percent",
+              f"exceeds safety.speed_factor_cap_percent ({self.safety.speed_factor_cap_percent})")
+        check(0.001 <= self.controller_period_s <= 0.1, "controller_period_s", "must be in [0.001, 0.1] s")
+
+
+def load_app_config(path: str | Path) -> AppConfig:
+    """Load an app YAML; relative paths inside it are resolved against its folder."""
+    path = Path(path)
+    cfg = load_config(path, AppConfig)
+    base = path.resolve().parent
+
+    def resolve(p: Path | None) -> Path | None:
+        return None if p is None or p.is_absolute() else (base / p).resolve()
+
+    robot_config = resolve(cfg.robot_config)
+    if not robot_config.exists():
+        raise ConfigError(f"file not found: {robot_config}", source=str(path), key="robot_config")
+    estimator = cfg.estimator
+    if estimator.checkpoint is not None:
+        estimator = EstimatorSpec(**{**estimator.__dict__, "checkpoint": resolve(estimator.checkpoint)})
+    return AppConfig(**{**cfg.__dict__, "robot_config": robot_config, "estimator": estimator})

@@ -1,0 +1,94 @@
+"""``clutter-removal``: clear the table, on the mock world or on the lab robot.
+
+Examples::
+
+    clutter-removal --config configs/app/mock_demo.yaml
+    clutter-removal --config configs/app/cr5_d435.yaml --confirm-real-robot --max-attempts 10
+
+Prints one line per cycle and a final summary; writes ``runs/<timestamp>/`` (events.jsonl,
+frames, candidates, summary.json, report.html).  Exit code 0 after DONE, 1 after SAFE_STOP,
+2 for a bad config or command line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import sys
+from pathlib import Path
+
+from estimator.config import ConfigError
+
+__all__ = ["main"]
+
+EXIT_CONFIG = 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="clutter-removal", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="Config reference: configs/app/mock_demo.yaml and configs/app/cr5_d435.yaml.")
+    p.add_argument("--config", required=True, type=Path, help="app YAML (configs/app/*.yaml)")
+    p.add_argument("--max-attempts", type=int, default=None, help="override stop.max_attempts")
+    p.add_argument("--run-dir", type=Path, default=None, help="run folder (default: <run_root>/<UTC timestamp>)")
+    p.add_argument("--confirm-real-robot", action="store_true",
+                   help="required to move a real robot (backend: real)")
+    p.add_argument("--seed", type=int, default=None, help="override the mock world's seed")
+    p.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    return p
+
+
+def _fmt(v: float | None, pct: bool = False) -> str:
+    if v is None:
+        return "n/a"
+    return f"{100 * v:.1f} %" if pct else f"{v:.3f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
+    from robot_app.app_config import StopConfig, load_app_config
+    from robot_app.session import open_session
+
+    try:
+        cfg = load_app_config(args.config)
+        if args.max_attempts is not None:
+            cfg = dataclasses.replace(cfg, stop=StopConfig(args.max_attempts, cfg.stop.max_consecutive_failures))
+    except (ConfigError, ValueError) as exc:
+        print(f"clutter-removal: config error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    if cfg.backend == "real" and not args.confirm_real_robot:
+        print("clutter-removal: this config moves a real robot; clear the workspace, keep the e-stop at hand "
+              "and re-run with --confirm-real-robot", file=sys.stderr)
+        return EXIT_CONFIG
+
+    def on_cycle(record: dict) -> None:
+        print(f"cycle {record['cycle']:2d}: {record['outcome']:8s} candidates={record['candidates']:3d} "
+              f"attempts={record['attempts']} successes={record['successes']}", flush=True)
+
+    try:
+        session = open_session(cfg, run_dir=args.run_dir, seed=args.seed, on_cycle=on_cycle)
+    except ConfigError as exc:
+        print(f"clutter-removal: config error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    with session:
+        print(f"clutter-removal: backend={cfg.backend} estimator={session.app.estimator.name} "
+              f"run_dir={session.runlog.run_dir}", flush=True)
+        summary = session.run()
+    print(f"\n{summary.final_state} ({summary.stop_reason})" + (f": {summary.fault}" if summary.fault else ""))
+    print(f"  estimator          {summary.estimator}")
+    print(f"  objects at start   {summary.objects_at_start if summary.objects_at_start is not None else 'n/a'}")
+    print(f"  attempts           {summary.attempts}")
+    print(f"  successes          {summary.successes}")
+    print(f"  grasp success rate {_fmt(summary.grasp_success_rate, pct=True)}")
+    print(f"  declutter rate     {_fmt(summary.declutter_rate, pct=True)}")
+    for stage, t in summary.stage_time_s.items():
+        print(f"  time {stage:13s} {t:.2f} s")
+    print(f"  total time         {summary.total_time_s:.2f} s")
+    print(f"  report             {Path(summary.run_dir) / 'report.html'}")
+    return summary.exit_code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,414 @@
+"""The clutter-removal state machine.
+
+One cycle::
+
+    MOVE_REF -> CAPTURE_REF -> MOVE_AUX -> CAPTURE_AUX -> ESTIMATE -> SELECT -> PLAN
+      -> PREGRASP -> APPROACH -> CLOSE -> LIFT -> VERIFY -> PLACE -> (next cycle)
+
+preceded by INIT -> HOME and ended by DONE (table clear, no valid grasp, attempt limit, or
+``max_consecutive_failures`` failures in a row) or SAFE_STOP (any robot, camera or gripper
+fault, or a motion the safety layer refuses: motion stops, the gripper is left as it is, the
+reason is logged and the run exits non-zero).  Every state entry is an event in
+``events.jsonl``.
+
+The machine sees devices only through ``robot_app.backends.base`` and grasps only through the
+``GraspEstimator`` protocol, so the mock world, the lab robot, the learned model and the
+model-free sampler are interchangeable.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import time
+from collections import defaultdict
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from estimator.geometry import transform_points
+from estimator.grasp import GraspSet
+from robot_app.app_config import AppConfig
+from robot_app.backends.base import BackendError, Camera, Gripper, RGBDFrame, Robot
+from robot_app.kinematics import RobotModel
+from robot_app.observation import WorkspaceBox, camera_to_flange_target, depth_to_points, look_at
+from robot_app.planning import GraspPlan, PlanFailure, plan_grasp, plan_joint_move
+from robot_app.runlog import RunLog
+from robot_app.safety import SafetyViolation
+from robot_app.selection import CandidateRejection, downsample, select_candidates
+
+__all__ = ["AttemptOutcome", "ClutterRemoval", "GraspEstimator", "RunSummary", "State", "StopReason"]
+
+log = logging.getLogger(__name__)
+
+
+class GraspEstimator(Protocol):
+    """What the app needs from an estimator (learned model, model-free sampler, test double)."""
+
+    name: str
+
+    def predict(self, ref: NDArray, aux: NDArray | None = None, T_ref_aux: NDArray | None = None) -> GraspSet:
+        """Grasps in the reference camera frame from (N, 3) clouds, each in its own camera frame."""
+
+
+class State(enum.Enum):
+    INIT = "INIT"
+    HOME = "HOME"
+    MOVE_REF = "MOVE_REF"
+    CAPTURE_REF = "CAPTURE_REF"
+    MOVE_AUX = "MOVE_AUX"
+    CAPTURE_AUX = "CAPTURE_AUX"
+    ESTIMATE = "ESTIMATE"
+    SELECT = "SELECT"
+    PLAN = "PLAN"
+    PREGRASP = "PREGRASP"
+    APPROACH = "APPROACH"
+    CLOSE = "CLOSE"
+    LIFT = "LIFT"
+    VERIFY = "VERIFY"
+    PLACE = "PLACE"
+    DONE = "DONE"
+    SAFE_STOP = "SAFE_STOP"
+
+
+# Which timing bucket of the summary each state's time goes to.
+STAGE_OF_STATE = {
+    State.MOVE_REF: "capture", State.CAPTURE_REF: "capture", State.MOVE_AUX: "capture",
+    State.CAPTURE_AUX: "capture", State.ESTIMATE: "estimate", State.SELECT: "select_plan",
+    State.PLAN: "select_plan", State.PREGRASP: "execute", State.APPROACH: "execute", State.CLOSE: "execute",
+    State.LIFT: "execute", State.VERIFY: "execute", State.PLACE: "execute",
+}
+
+
+class AttemptOutcome(enum.Enum):
+    SUCCESS = "SUCCESS"
+    SLIPPED = "SLIPPED"  # closed on nothing, or lost the object before VERIFY
+
+
+class StopReason(enum.Enum):
+    WORKSPACE_EMPTY = "WORKSPACE_EMPTY"
+    NO_VALID_GRASP = "NO_VALID_GRASP"
+    ATTEMPT_LIMIT = "ATTEMPT_LIMIT"
+    CONSECUTIVE_FAILURES = "CONSECUTIVE_FAILURES"
+    FAULT = "FAULT"
+
+
+@dataclass
+class RunSummary:
+    """What a run did; written to ``summary.json``.  Rates are fractions in [0, 1]."""
+
+    estimator: str
+    backend: str
+    final_state: str
+    stop_reason: str
+    fault: str | None
+    objects_at_start: int | None
+    objects_left: int | None
+    attempts: int
+    successes: int
+    cycles: int
+    grasp_success_rate: float | None
+    declutter_rate: float | None
+    stage_time_s: dict[str, float]
+    total_time_s: float
+    exit_code: int
+    run_dir: str
+
+
+class _Fault(Exception):
+    """Internal: carries the original fault out of the cycle loop to SAFE_STOP."""
+
+
+@dataclass
+class _Views:
+    ref: RGBDFrame
+    aux: RGBDFrame | None
+    T_base_ref: NDArray[np.float64]
+    T_base_aux: NDArray[np.float64] | None
+    q_ref: NDArray[np.float64]
+    q_aux: NDArray[np.float64] | None
+
+
+@dataclass
+class _Counters:
+    attempts: int = 0
+    successes: int = 0
+    consecutive_failures: int = 0
+    cycles: int = 0
+    stage_time_s: dict[str, float] = field(default_factory=lambda: defaultdict(float))
+
+
+class ClutterRemoval:
+    """Runs cycles until DONE or SAFE_STOP; see the module docstring.
+
+    Args:
+        config: the app config.
+        model: the robot model (kinematics, limits, mounts).
+        robot, camera, gripper: connected devices; ``robot`` must already be behind the safety
+            layer (``robot_app.safety.GuardedRobot``), the single choke point for motion.
+        estimator: any ``GraspEstimator``.
+        runlog: where events, frames, candidates and the summary go.
+        count_objects: optional oracle (mock world only) used for the summary, never for decisions.
+    """
+
+    def __init__(self, config: AppConfig, model: RobotModel, robot: Robot, camera: Camera, gripper: Gripper,
+                 estimator: GraspEstimator, runlog: RunLog, count_objects: Callable[[], int] | None = None,
+                 on_cycle: Callable[[dict], None] | None = None) -> None:
+        self.cfg = config
+        self.model = model
+        self.robot = robot
+        self.camera = camera
+        self.gripper = gripper
+        self.estimator = estimator
+        self.log = runlog
+        self.count_objects = count_objects
+        self.on_cycle = on_cycle
+        self.period_s = config.controller_period_s
+        self._state = State.INIT
+        self._n = _Counters()
+
+    # -- plumbing ------------------------------------------------------------------------
+    @contextmanager
+    def _enter(self, state: State, **fields) -> Iterator[None]:
+        self._state = state
+        self.log.event("state", state=state.value, cycle=self._n.cycles, **fields)
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            stage = STAGE_OF_STATE.get(state)
+            if stage is not None:
+                self._n.stage_time_s[stage] += time.perf_counter() - t0
+
+    def _move_to(self, q_goal: NDArray) -> None:
+        traj = plan_joint_move(self.robot.joint_positions(), np.asarray(q_goal), self.model, self.period_s)
+        self.robot.execute(traj)
+
+    # -- observation poses -----------------------------------------------------------------
+    def _observation_q(self, T_base_camera: NDArray, q_seed: NDArray) -> NDArray | None:
+        T_base_tcp = camera_to_flange_target(T_base_camera, self.model.T_flange_camera) @ self.model.T_flange_tcp
+        result = self.model.ik(T_base_tcp, q_seed)
+        return result.q if result.success else None
+
+    def _plan_observation_poses(self) -> tuple[NDArray, NDArray | None, NDArray | None]:
+        """(q_ref, q_aux, aux offset used); raises a fault if the reference pose is unreachable."""
+        centre = np.asarray(self.cfg.workspace.center_base_m)
+        up = np.asarray(self.cfg.observation.image_up_base)
+        T_ref = look_at(centre + [0.0, 0.0, self.cfg.observation.ref_height_m], centre, up)
+        q_ref = self._observation_q(T_ref, self.model.home_q)
+        if q_ref is None:
+            raise _Fault("reference observation pose is unreachable: check workspace.center_base_m/ref_height_m")
+        if not self.cfg.observation.use_aux:
+            return q_ref, None, None
+        for offset in self.cfg.observation.aux_offsets_m:
+            T_aux = look_at(centre + np.asarray(offset), centre, up)
+            q_aux = self._observation_q(T_aux, q_ref)
+            if q_aux is not None:
+                return q_ref, q_aux, np.asarray(offset)
+            self.log.event("aux_pose_unreachable", offset_m=list(offset))
+        raise _Fault("no auxiliary observation pose is reachable: check observation.aux_offsets_m")
+
+    # -- perception ------------------------------------------------------------------------
+    def _workspace_box(self) -> WorkspaceBox:
+        lo, hi = self.cfg.workspace.box(margin_m=self.cfg.selection.workspace_margin_m)
+        return WorkspaceBox(lo, hi)
+
+    def _capture(self, view: str, q: NDArray) -> tuple[RGBDFrame, NDArray]:
+        frame = self.camera.read(timeout_s=5.0)
+        q_meas = self.robot.joint_positions()
+        T_base_camera = self.model.fk(q_meas, "camera")
+        self.log.save_frame(self._n.cycles, view, frame.color, frame.depth_m, frame.intrinsics.K, T_base_camera)
+        return frame, T_base_camera
+
+    def _clouds(self, views: _Views) -> tuple[NDArray, NDArray | None, NDArray | None, NDArray]:
+        """(ref cloud, aux cloud, T_ref_aux, object points in base) cropped to the workspace."""
+        box = self._workspace_box()
+
+        def crop(frame: RGBDFrame, T_base_cam: NDArray) -> tuple[NDArray, NDArray]:
+            p_cam = depth_to_points(frame.depth_m, frame.intrinsics.K)
+            p_base = transform_points(T_base_cam, p_cam)
+            keep = box.contains(p_base)
+            return p_cam[keep], p_base[keep]
+
+        ref_cam, ref_base = crop(views.ref, views.T_base_ref)
+        objects = ref_base[ref_base[:, 2] > self.cfg.workspace.table_z_m + self.cfg.workspace.min_object_height_m]
+        if views.aux is None:
+            return ref_cam, None, None, objects
+        aux_cam, _ = crop(views.aux, views.T_base_aux)
+        T_ref_aux = self.model.relative_camera_transform(views.q_ref, views.q_aux)
+        return ref_cam, aux_cam, T_ref_aux, objects
+
+    # -- one cycle -------------------------------------------------------------------------
+    def _observe(self, q_ref: NDArray, q_aux: NDArray | None) -> _Views:
+        with self._enter(State.MOVE_REF):
+            self._move_to(q_ref)
+        with self._enter(State.CAPTURE_REF):
+            ref, T_base_ref = self._capture("ref", q_ref)
+            q_ref_meas = self.robot.joint_positions()
+        aux = T_base_aux = q_aux_meas = None
+        if q_aux is not None:
+            with self._enter(State.MOVE_AUX):
+                self._move_to(q_aux)
+            with self._enter(State.CAPTURE_AUX):
+                aux, T_base_aux = self._capture("aux", q_aux)
+                q_aux_meas = self.robot.joint_positions()
+        return _Views(ref, aux, T_base_ref, T_base_aux, q_ref_meas, q_aux_meas)
+
+    def _select_and_plan(self, grasps_ref: GraspSet, views: _Views, scene_base: NDArray
+                         ) -> tuple[int, GraspPlan, NDArray] | None:
+        """The first candidate (best score first) that passes the filters and plans, or None."""
+        grasps_base = grasps_ref.transformed(views.T_base_ref)
+        with self._enter(State.SELECT):
+            ranked, rejected = select_candidates(grasps_base, self.model.gripper, self.cfg)
+            scene = downsample(scene_base, self.cfg.selection.collision_voxel_m) if self.cfg.selection.collision_check \
+                else None
+        self.log.event("candidates", cycle=self._n.cycles, total=len(grasps_ref), passed=len(ranked),
+                       rejected={r.name: int(n) for r, n in rejected.items()})
+        with self._enter(State.PLAN):
+            q_start = self.robot.joint_positions()
+            for rank, (index, T_base_grasp) in enumerate(ranked[: self.cfg.selection.max_candidates]):
+                plan = plan_grasp(self.model, q_start, T_base_grasp, drop_q=np.asarray(self.cfg.drop_q_rad),
+                                  period_s=self.period_s, scene_points_base=scene)
+                if isinstance(plan, PlanFailure):
+                    self.log.event("candidate_rejected", cycle=self._n.cycles, index=int(index), rank=rank,
+                                   reason=plan.status.name, detail=plan.reason)
+                    continue
+                violations = self.robot.safety.violations_of_plan(plan)
+                if violations:
+                    self.log.event("candidate_rejected", cycle=self._n.cycles, index=int(index), rank=rank,
+                                   reason=CandidateRejection.SAFETY.name, detail="; ".join(violations))
+                    continue
+                return int(index), plan, T_base_grasp
+        return None
+
+    def _execute(self, plan: GraspPlan) -> AttemptOutcome:
+        with self._enter(State.PREGRASP):
+            self.gripper.open()
+            self.robot.execute(plan.pregrasp)
+        with self._enter(State.APPROACH):
+            self.robot.execute(plan.approach)
+        with self._enter(State.CLOSE):
+            closed = self.gripper.close()
+        with self._enter(State.LIFT):
+            self.robot.execute(plan.lift)
+        with self._enter(State.VERIFY):
+            # Re-read after the lift: an object that slipped out shows as a closed gripper.
+            width_m = self.gripper.width()
+            held = closed.object_detected and width_m > self.model.gripper.min_width_m + 0.002
+            self.log.event("verify", cycle=self._n.cycles, close_width_m=closed.width_m,
+                           close_detected=closed.object_detected, width_after_lift_m=width_m, held=held)
+        with self._enter(State.PLACE):
+            self.robot.execute(plan.place)
+            self.gripper.open()
+        return AttemptOutcome.SUCCESS if held else AttemptOutcome.SLIPPED
+
+    def _cycle(self, q_ref: NDArray, q_aux: NDArray | None) -> StopReason | None:
+        """One estimation-execution cycle; returns a stop reason or None to go on."""
+        n = self._n
+        views = self._observe(q_ref, q_aux)
+        with self._enter(State.ESTIMATE):
+            ref_cloud, aux_cloud, T_ref_aux, objects_base = self._clouds(views)
+            if len(objects_base) < self.cfg.workspace.min_object_points:
+                self.log.event("workspace_empty", cycle=n.cycles, object_points=len(objects_base))
+                return StopReason.WORKSPACE_EMPTY
+            t0 = time.perf_counter()
+            grasps = self.estimator.predict(ref_cloud, aux_cloud, T_ref_aux)
+            estimate_s = time.perf_counter() - t0
+            self.log.save_candidates(n.cycles, grasps)
+            self.log.event("estimate", cycle=n.cycles, estimator=self.estimator.name, grasps=len(grasps),
+                           ref_points=len(ref_cloud), aux_points=0 if aux_cloud is None else len(aux_cloud),
+                           estimate_s=estimate_s)
+        scene_base = transform_points(views.T_base_ref, ref_cloud)
+        if aux_cloud is not None:
+            scene_base = np.concatenate([scene_base, transform_points(views.T_base_aux, aux_cloud)])
+        chosen = self._select_and_plan(grasps, views, scene_base)
+        if chosen is None:
+            self.log.event("no_valid_grasp", cycle=n.cycles)
+            return StopReason.NO_VALID_GRASP
+        index, plan, T_base_grasp = chosen
+        self.log.event("chosen", cycle=n.cycles, index=index, score=float(grasps.score[index]),
+                       width_m=float(grasps.width[index]), T_base_grasp=T_base_grasp)
+        n.attempts += 1
+        outcome = self._execute(plan)
+        if outcome is AttemptOutcome.SUCCESS:
+            n.successes += 1
+            n.consecutive_failures = 0
+        else:
+            n.consecutive_failures += 1
+        record = {"cycle": n.cycles, "outcome": outcome.name, "attempts": n.attempts, "successes": n.successes,
+                  "candidates": len(grasps), "chosen": index}
+        self.log.event("attempt", **record)
+        if self.on_cycle is not None:
+            self.on_cycle(record)
+        if n.consecutive_failures >= self.cfg.stop.max_consecutive_failures:
+            return StopReason.CONSECUTIVE_FAILURES
+        if n.attempts >= self.cfg.stop.max_attempts:
+            return StopReason.ATTEMPT_LIMIT
+        return None
+
+    # -- the run ---------------------------------------------------------------------------
+    def run(self) -> RunSummary:
+        """Run to DONE or SAFE_STOP and return the summary (also written to ``summary.json``)."""
+        t_start = time.perf_counter()
+        objects_at_start = self.count_objects() if self.count_objects else None
+        fault: str | None = None
+        try:
+            with self._enter(State.INIT, estimator=self.estimator.name, objects_at_start=objects_at_start):
+                q_ref, q_aux, aux_offset = self._plan_observation_poses()
+                self.log.event("observation_poses", q_ref=q_ref, q_aux=q_aux, aux_offset_m=aux_offset)
+            with self._enter(State.HOME):
+                self._move_to(self.model.home_q)
+            reason = None
+            while reason is None:
+                reason = self._cycle(q_ref, q_aux)
+                self._n.cycles += 1
+        except (BackendError, SafetyViolation, _Fault) as exc:
+            fault = f"{type(exc).__name__} in {self._state.value}: {exc}"
+            reason = StopReason.FAULT
+            self._safe_stop(fault)
+        else:
+            with self._enter(State.DONE, reason=reason.name):
+                pass
+        return self._summary(reason, fault, objects_at_start, time.perf_counter() - t_start)
+
+    def _safe_stop(self, fault: str) -> None:
+        """Stop motion, leave the gripper as it is (it may hold an object), log the reason."""
+        log.error("SAFE_STOP: %s", fault)
+        failed_state = self._state
+        with self._enter(State.SAFE_STOP, fault=fault, failed_state=failed_state.value):
+            try:
+                self.robot.stop()
+            except Exception as exc:  # noqa: BLE001 - stopping must not mask the original fault
+                self.log.event("stop_failed", error=f"{type(exc).__name__}: {exc}")
+
+    def _summary(self, reason: StopReason, fault: str | None, objects_at_start: int | None,
+                 total_s: float) -> RunSummary:
+        n = self._n
+        objects_left = None
+        if self.count_objects is not None:
+            objects_left = self.count_objects()
+        summary = RunSummary(
+            estimator=self.estimator.name,
+            backend=self.cfg.backend,
+            final_state=self._state.value,
+            stop_reason=reason.name,
+            fault=fault,
+            objects_at_start=objects_at_start,
+            objects_left=objects_left,
+            attempts=n.attempts,
+            successes=n.successes,
+            cycles=n.cycles,
+            grasp_success_rate=n.successes / n.attempts if n.attempts else None,
+            declutter_rate=n.successes / objects_at_start if objects_at_start else None,
+            stage_time_s={k: round(v, 4) for k, v in sorted(n.stage_time_s.items())},
+            total_time_s=round(total_s, 4),
+            exit_code=1 if reason is StopReason.FAULT else 0,
+            run_dir=str(self.log.run_dir),
+        )
+        self.log.event("summary", **summary.__dict__)
+        self.log.write_json("summary.json", summary)
+        return summary

@@ -1,0 +1,81 @@
+"""SELECT: turn the estimator's candidates into an ordered list of grasps worth planning.
+
+Filters, cheapest first: score, width (gripper opening), grasp centre inside the workspace,
+approach tilt from straight down, and collision of the open gripper's approach with the observed
+scene cloud of both views (``robot_app.planning.plan_grasp`` does the sweep test; here the cloud is
+downsampled once per cycle).  IK reachability, limits and table collision are decided by planning,
+candidate by candidate, in ``ClutterRemoval``.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections import Counter
+
+import numpy as np
+from numpy.typing import NDArray
+
+from estimator.geometry import make_transform
+from estimator.grasp import GraspSet
+from estimator.gripper import GripperConfig
+from robot_app.app_config import AppConfig
+
+__all__ = ["CandidateRejection", "downsample", "execution_pose", "select_candidates"]
+
+
+class CandidateRejection(enum.Enum):
+    LOW_SCORE = "LOW_SCORE"
+    TOO_WIDE = "TOO_WIDE"
+    OUTSIDE_WORKSPACE = "OUTSIDE_WORKSPACE"
+    TILT = "TILT"
+    SAFETY = "SAFETY"
+
+
+def execution_pose(grasps_base: GraspSet, i: int) -> NDArray[np.float64]:
+    """(4, 4) pose to plan for grasp i: the grasp frame moved to the fingertip line.
+
+    A GraspNet grasp's fingers reach ``depth`` past its centre along the approach; the robot's
+    TCP sits at the fingertips, so the TCP goes to ``t + depth * approach``.
+    """
+    R = grasps_base.rotation[i]
+    return make_transform(R, grasps_base.translation[i] + grasps_base.depth[i] * R[:, 0])
+
+
+def downsample(points: NDArray, voxel_m: float) -> NDArray[np.float64]:
+    """One point (the first) per occupied voxel of size ``voxel_m``."""
+    if len(points) == 0:
+        return np.zeros((0, 3))
+    keys = np.floor(np.asarray(points) / voxel_m).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    return np.asarray(points)[np.sort(first)]
+
+
+def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppConfig
+                      ) -> tuple[list[tuple[int, NDArray[np.float64]]], Counter]:
+    """Candidates that pass the cheap filters, best score first.
+
+    Args:
+        grasps_base: the estimator's grasps moved into the base frame.
+        gripper: the gripper model (opening).
+        cfg: the app config (selection and workspace sections).
+
+    Returns:
+        ([(index into grasps_base, T_base_grasp for planning)], Counter of rejections by reason).
+    """
+    sel, ws = cfg.selection, cfg.workspace
+    rejected: Counter = Counter()
+    lo, hi = ws.box(margin_m=sel.workspace_margin_m)
+    cos_tilt = np.cos(np.deg2rad(sel.max_tilt_deg))
+    out = []
+    for i in np.argsort(-grasps_base.score, kind="stable"):
+        if grasps_base.score[i] < sel.min_score:
+            rejected[CandidateRejection.LOW_SCORE] += 1
+        elif grasps_base.width[i] > gripper.max_width_m - sel.width_margin_m:
+            rejected[CandidateRejection.TOO_WIDE] += 1
+        elif not np.all((grasps_base.translation[i] >= lo) & (grasps_base.translation[i] <= hi)):
+            rejected[CandidateRejection.OUTSIDE_WORKSPACE] += 1
+        elif -grasps_base.rotation[i][2, 0] < cos_tilt:  # approach . (0, 0, -1)
+            rejected[CandidateRejection.TILT] += 1
+        else:
+            out.append((int(i), execution_pose(grasps_base, int(i))))
+    return out, rejected

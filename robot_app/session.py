@@ -1,0 +1,79 @@
+"""Wire one clutter-removal run together: model, devices (behind the safety layer), estimator, log.
+
+``with open_session(cfg) as s: summary = s.run()`` connects the devices, runs the state machine and,
+whatever happens, disconnects every device it opened and writes ``report.html``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from robot_app.app_config import AppConfig
+from robot_app.backends.factory import Devices, make_devices
+from robot_app.clutter import ClutterRemoval, RunSummary
+from robot_app.estimators import make_estimator
+from robot_app.kinematics import RobotModel
+from robot_app.report import write_report
+from robot_app.runlog import RunLog
+from robot_app.safety import GuardedRobot, SafetyLayer
+
+__all__ = ["Session", "open_session"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Session:
+    """A connected set-up ready to run; use as a context manager."""
+
+    cfg: AppConfig
+    model: RobotModel
+    devices: Devices
+    runlog: RunLog
+    app: ClutterRemoval
+    _stack: contextlib.ExitStack
+
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def run(self) -> RunSummary:
+        return self.app.run()
+
+    def close(self) -> None:
+        try:
+            self._stack.close()
+        finally:
+            self.runlog.close()
+            try:
+                write_report(self.runlog.run_dir)
+            except Exception:  # noqa: BLE001 - a broken report must not hide the run's own outcome
+                log.exception("could not write report.html for %s", self.runlog.run_dir)
+
+
+def open_session(cfg: AppConfig, *, run_dir: Path | None = None, seed: int | None = None,
+                 on_cycle: Callable[[dict], None] | None = None) -> Session:
+    """Build and connect everything for ``cfg``; on any failure, release what was opened."""
+    model = RobotModel.from_config(cfg.robot_config)
+    estimator = make_estimator(cfg.estimator, model.gripper)
+    runlog = RunLog(run_dir or RunLog.new_run_dir(cfg.run_root))
+    stack = contextlib.ExitStack()
+    try:
+        devices = make_devices(cfg, model, seed=seed)
+        for device in (devices.robot, devices.camera, devices.gripper):
+            stack.enter_context(device)
+        safety = SafetyLayer(model, cfg.safety, cfg.workspace)
+        robot = GuardedRobot(devices.robot, safety)
+        app = ClutterRemoval(cfg, model, robot, devices.camera, devices.gripper, estimator, runlog,
+                             count_objects=devices.count_objects, on_cycle=on_cycle)
+    except BaseException:
+        stack.close()
+        runlog.close()
+        raise
+    return Session(cfg, model, devices, runlog, app, stack)
