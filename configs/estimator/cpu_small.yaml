@@ -1,0 +1,69 @@
+# A CPU-trainable variant of the paper's network (2 cores, a few thousand frames in about an
+# hour): 4096 points, half-width backbone with 128-d features, 256 seeds, 64-d tokens.
+# Same modules and switches as paper.yaml; only sizes differ.
+model:
+  fusion: post
+  backbone:
+    feature_dim: 128
+    width_multiplier: 0.5
+    voxel_size_m: 0.005
+  seeds:
+    num_seeds: 256
+    graspness_threshold: 0.1
+  grid:
+    num_views: 300
+    num_angles: 12
+    num_depths: 4
+    depth_step_m: 0.01
+    max_width_m: 0.1
+    head_dim: 128
+  cylinder:
+    radius_m: 0.05
+    hmin_m: -0.02
+    hmax_m: 0.04
+  crop:
+    num_samples: 16
+    mlp_dims: [128, 128]
+  cross_view:
+    aux_view: true
+    simali: true
+    cylreg: true
+    altatt: true
+    num_neighbors: 8
+    selection: nearest
+    lambda_feat: 1.0
+    token_dim: 64
+    num_heads: 4
+    num_rounds: 2
+    ffn_ratio: 2.0
+    pos_hidden_dim: 32
+loss:
+  objectness_weight: 1.0
+  graspness_weight: 10.0
+  view_weight: 100.0
+  score_weight: 15.0
+  width_weight: 10.0
+  self_weight: 0.2
+  spacon: true
+  dirdis: true
+  regression: smooth_l1
+  view_mu_threshold: 0.6
+inference:
+  num_points: 4096
+  workspace: null
+  seed: 0
+  width_scale: 1.2
+  grasp_height_m: 0.02
+  min_score: null
+  collision:
+    enabled: true
+    voxel_size_m: 0.01
+    approach_dist_m: 0.05
+    collision_thresh: 0.01
+    finger_width_m: 0.01
+    finger_length_m: 0.06
+  nms:
+    enabled: true
+    translation_thresh_m: 0.03
+    rotation_thresh_deg: 30.0
+  top_k: 50

@@ -1,0 +1,68 @@
+# The paper's network (Sec. 4.1): N = 15000 points, C = 512, 1024 seeds, 300 views, K = 8,
+# 12 angles x 4 depths, post-fusion with every Table 2 component on.  GPU-sized.
+model:
+  fusion: post                 # post | pre | none (single-view GSNet)
+  backbone:
+    feature_dim: 512           # C
+    width_multiplier: 1.0
+    voxel_size_m: 0.005
+  seeds:
+    num_seeds: 1024            # N_s
+    graspness_threshold: 0.1
+  grid:
+    num_views: 300             # N_A
+    num_angles: 12             # N_r
+    num_depths: 4              # N_d
+    depth_step_m: 0.01
+    max_width_m: 0.1
+    head_dim: 256
+  cylinder:
+    radius_m: 0.05
+    hmin_m: -0.02
+    hmax_m: 0.04
+  crop:                        # used by fusion none/pre only
+    num_samples: 16
+    mlp_dims: [256, 256]
+  cross_view:                  # used by fusion post only
+    aux_view: true
+    simali: true
+    cylreg: true
+    altatt: true
+    num_neighbors: 8           # K
+    selection: nearest
+    lambda_feat: 1.0
+    token_dim: 512
+    num_heads: 8
+    num_rounds: 2              # L
+    ffn_ratio: 2.0
+    pos_hidden_dim: 128
+loss:
+  objectness_weight: 1.0
+  graspness_weight: 10.0       # lambda_g
+  view_weight: 100.0           # lambda_A
+  score_weight: 15.0           # lambda_G
+  width_weight: 10.0           # lambda_w
+  self_weight: 0.2             # lambda_self
+  spacon: true
+  dirdis: true
+  regression: smooth_l1
+  view_mu_threshold: 0.6
+inference:
+  num_points: 15000            # N
+  workspace: null
+  seed: 0
+  width_scale: 1.2
+  grasp_height_m: 0.02
+  min_score: null
+  collision:
+    enabled: true
+    voxel_size_m: 0.01
+    approach_dist_m: 0.05
+    collision_thresh: 0.01
+    finger_width_m: 0.01
+    finger_length_m: 0.06
+  nms:
+    enabled: true
+    translation_thresh_m: 0.03
+    rotation_thresh_deg: 30.0
+  top_k: 50

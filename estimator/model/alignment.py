@@ -1,0 +1,68 @@
+"""Similarity-based alignment of the reference and auxiliary groups (paper Eq. 4)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+__all__ = ["AlignedGroup", "similarity_align"]
+
+
+@dataclass
+class AlignedGroup:
+    """K overlap tokens per seed: each reference neighbour averaged with its best aux match.
+
+    Attributes:
+        local: (B, M, K, 3) averaged gripper-frame coordinates [m].
+        features: (B, M, K, C) averaged point features.
+        valid: (B, M, K) bool: the reference slot is valid and the aux group is not empty.
+        match: (B, M, K) int64, the aux slot matched to each reference slot.
+    """
+
+    local: torch.Tensor
+    features: torch.Tensor
+    valid: torch.Tensor
+    match: torch.Tensor
+
+
+def similarity_align(
+    ref_local: torch.Tensor,
+    ref_features: torch.Tensor,
+    ref_valid: torch.Tensor,
+    aux_local: torch.Tensor,
+    aux_features: torch.Tensor,
+    aux_valid: torch.Tensor,
+    lambda_feat: float,
+    length_scale_m: float,
+) -> AlignedGroup:
+    """Match every reference neighbour i to the aux neighbour j maximising
+
+        S_ij = -|p_i - p_j|^2 / length_scale^2 + lambda_feat <f_i / |f_i|, f_j / |f_j|>
+
+    among the valid aux slots, and average the matched pairs' coordinates and features.
+    Coordinates are divided by ``length_scale_m`` (the cylinder radius) so that both terms are
+    O(1).  The argmax is not differentiated; gradients reach both views through the average.
+
+    Args:
+        ref_local, aux_local: (B, M, K, 3) gripper-frame coordinates [m].
+        ref_features, aux_features: (B, M, K, C) point features.
+        ref_valid, aux_valid: (B, M, K) bool slot masks.
+        lambda_feat: weight of the feature term.
+        length_scale_m: coordinate scale [m].
+    """
+    with torch.no_grad():
+        d2 = torch.cdist(ref_local / length_scale_m, aux_local / length_scale_m) ** 2  # (B, M, K, K)
+        cos = F.normalize(ref_features, dim=-1) @ F.normalize(aux_features, dim=-1).transpose(-1, -2)
+        score = (lambda_feat * cos - d2).masked_fill(~aux_valid.unsqueeze(-2), float("-inf"))
+        match = score.argmax(dim=-1)
+    aux_f = torch.gather(aux_features, 2, match.unsqueeze(-1).expand_as(ref_features))
+    aux_p = torch.gather(aux_local, 2, match.unsqueeze(-1).expand_as(ref_local))
+    valid = ref_valid & aux_valid.any(dim=-1, keepdim=True)
+    return AlignedGroup(
+        local=0.5 * (ref_local + aux_p),
+        features=0.5 * (ref_features + aux_f),
+        valid=valid,
+        match=match,
+    )

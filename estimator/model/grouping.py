@@ -1,0 +1,132 @@
+"""Cylinder grouping around grasp seeds (GSNet CylinderQuery, pure torch) and GSNet's CloudCrop."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from estimator.model.config import CylinderConfig, NeighborSelection
+from estimator.model.sampling import gather_points
+
+__all__ = ["CloudCrop", "CylinderGroup", "SharedMLP", "cylinder_group"]
+
+# Elements of the (B, seeds, N) inside-test evaluated at once; bounds the grouping's memory.
+_CHUNK_ELEMENTS = 1 << 21
+
+
+@dataclass
+class CylinderGroup:
+    """K neighbours of each of M seeds.
+
+    Attributes:
+        index: (B, M, K) int64 into the grouped cloud; empty slots repeat the first hit (GSNet)
+            or are 0 when the cylinder is empty.
+        valid: (B, M, K) bool, false for empty slots.
+        local: (B, M, K, 3) neighbour coordinates in the gripper frame of the seed,
+            q = R^T (p - c) [m] (x approach, y closing, z height).
+    """
+
+    index: torch.Tensor
+    valid: torch.Tensor
+    local: torch.Tensor
+
+
+def cylinder_group(
+    points: torch.Tensor,
+    centers: torch.Tensor,
+    rotations: torch.Tensor,
+    num_neighbors: int,
+    cylinder: CylinderConfig,
+    selection: NeighborSelection,
+    point_mask: torch.Tensor | None = None,
+) -> CylinderGroup:
+    """Group the points inside each seed's grasp cylinder.
+
+    A point p is inside seed (c, R) when, with q = R^T (p - c), hmin < q_x < hmax and
+    q_y^2 + q_z^2 < radius^2.  Of the points inside, the ``num_neighbors`` nearest to c are kept
+    (``selection="nearest"``, sorted by distance) or the first ones in index order
+    (``"index_order"``, GSNet).  Every point inside is returned when K is at least their number.
+
+    Args:
+        points: (B, N, 3) cloud, in the frame of the seeds.
+        centers: (B, M, 3) seed positions.
+        rotations: (B, M, 3, 3) gripper rotations (columns = gripper axes in that frame).
+        num_neighbors: K.
+        cylinder: radius and height range [m].
+        selection: ``nearest`` or ``index_order``.
+        point_mask: (B, N) bool, points that may be grouped (all when None).
+
+    Returns:
+        CylinderGroup with (B, M, K) index/valid and (B, M, K, 3) local coordinates.
+    """
+    B, N, _ = points.shape
+    M = centers.shape[1]
+    k = min(num_neighbors, N)
+    step = max(1, _CHUNK_ELEMENTS // max(1, B * N))
+    order = torch.arange(N, device=points.device, dtype=points.dtype)
+    indices, valids = [], []
+    with torch.no_grad():
+        for s in range(0, M, step):
+            rel = points.unsqueeze(1) - centers[:, s : s + step].unsqueeze(2)  # (B, m, N, 3)
+            q = torch.matmul(rel, rotations[:, s : s + step])  # row-vector form of R^T (p - c)
+            inside = (q[..., 0] > cylinder.hmin_m) & (q[..., 0] < cylinder.hmax_m)
+            inside &= q[..., 1] ** 2 + q[..., 2] ** 2 < cylinder.radius_m**2
+            if point_mask is not None:
+                inside &= point_mask.unsqueeze(1)
+            key = (rel**2).sum(dim=-1) if selection == "nearest" else order.expand_as(inside)
+            key = key.masked_fill(~inside, float("inf"))
+            value, index = key.topk(k, dim=-1, largest=False, sorted=True)
+            indices.append(index)
+            valids.append(torch.isfinite(value))
+        index = torch.cat(indices, dim=1)
+        valid = torch.cat(valids, dim=1)
+        if k < num_neighbors:
+            pad = num_neighbors - k
+            index = torch.cat([index, index.new_zeros(B, M, pad)], dim=2)
+            valid = torch.cat([valid, valid.new_zeros(B, M, pad)], dim=2)
+        # empty slots take the first hit (slot 0, valid whenever the cylinder is not empty)
+        index = torch.where(valid, index, index[..., :1] * valid[..., :1])
+    local = torch.matmul(gather_points(points, index) - centers.unsqueeze(2), rotations)
+    return CylinderGroup(index=index, valid=valid, local=local)
+
+
+class SharedMLP(nn.Module):
+    """Per-token Linear (no bias) + BatchNorm1d + ReLU layers (pointnet2 SharedMLP with bn=True)."""
+
+    def __init__(self, dims: list[int]) -> None:
+        super().__init__()
+        self.layers = nn.ModuleList(
+            nn.ModuleDict({"linear": nn.Linear(a, b, bias=False), "bn": nn.BatchNorm1d(b)})
+            for a, b in zip(dims[:-1], dims[1:])
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x (..., dims[0]) -> (..., dims[-1]); batch norm statistics over all leading axes."""
+        shape = x.shape[:-1]
+        x = x.reshape(-1, x.shape[-1])
+        for layer in self.layers:
+            x = torch.relu(layer["bn"](layer["linear"](x)))
+        return x.reshape(*shape, x.shape[-1])
+
+
+class CloudCrop(nn.Module):
+    """GSNet CloudCrop: group ``num_samples`` seeds (index order) in each seed's cylinder,
+    concatenate the gripper-frame xyz / radius with the features (3 + C), SharedMLP, max-pool."""
+
+    def __init__(self, feature_dim: int, num_samples: int, mlp_dims: tuple[int, ...], cylinder: CylinderConfig) -> None:
+        super().__init__()
+        self.num_samples = num_samples
+        self.cylinder = cylinder
+        self.mlp = SharedMLP([3 + feature_dim, *mlp_dims])
+
+    @property
+    def out_dim(self) -> int:
+        return self.mlp.layers[-1]["linear"].out_features
+
+    def forward(self, seed_xyz: torch.Tensor, seed_features: torch.Tensor, rotations: torch.Tensor) -> torch.Tensor:
+        """seed_xyz (B, M, 3), seed_features (B, M, C), rotations (B, M, 3, 3) -> (B, M, out_dim)."""
+        group = cylinder_group(seed_xyz, seed_xyz, rotations, self.num_samples, self.cylinder, "index_order")
+        grouped = torch.cat([group.local / self.cylinder.radius_m, gather_points(seed_features, group.index)], dim=-1)
+        return self.mlp(grouped).max(dim=2).values
