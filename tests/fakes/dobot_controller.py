@@ -407,14 +407,26 @@ class FakeDobotController:
                     conn.close()  # the dashboard port serves one client
                     continue
                 self._clients[role].append(conn)
-            if role != "feedback":
-                self._spawn(self._serve, role, conn)
+            self._spawn(self._watch_feedback if role == "feedback" else self._serve, role, conn)
 
     def _forget(self, role: str, conn: socket.socket) -> None:
         with self._lock:
             if conn in self._clients[role]:
                 self._clients[role].remove(conn)
         conn.close()
+
+    def _watch_feedback(self, role: str, conn: socket.socket) -> None:
+        """Feedback clients never send; notice when they hang up, even while the feed is silent."""
+        conn.settimeout(0.05)
+        while self._running:
+            try:
+                if not conn.recv(64):
+                    break
+            except TimeoutError:
+                continue
+            except OSError:
+                break
+        self._forget(role, conn)
 
     def _serve(self, role: str, conn: socket.socket) -> None:
         conn.settimeout(0.05)

@@ -345,7 +345,7 @@ class DobotCR5Robot(Robot):
             at_rest = float(np.max(np.abs(fb.qd_rad_s))) <= tol_rad_s
             return self._at_goal(fb, goal) and at_rest and (fb.mode == RobotMode.ENABLE or not require_idle)
 
-        self._wait(done, deadline, "reaching the goal", self._motion_fault)
+        self._wait(done, deadline, "reaching the goal", self._motion_fault, stoppable=True)
 
     def _wait_command_done(self, last_id: int, goal: NDArray[np.float64], deadline: float) -> None:
         # V4: done when CurrentCommandId > id, or == id with the arm back in ENABLE (CR-V4 README).
@@ -353,7 +353,7 @@ class DobotCR5Robot(Robot):
             cid = fb.current_command_id or 0
             return cid > last_id or (cid == last_id and fb.mode == RobotMode.ENABLE)
 
-        fb = self._wait(done, deadline, f"MovJ command {last_id}", self._motion_fault)
+        fb = self._wait(done, deadline, f"MovJ command {last_id}", self._motion_fault, stoppable=True)
         if not self._at_goal(fb, goal):
             error = float(np.max(np.abs(fb.q_rad - goal)))
             raise RobotError(f"MovJ finished {error:.4f} rad away from the goal")
@@ -364,8 +364,11 @@ class DobotCR5Robot(Robot):
         deadline: float,
         what: str,
         fault_of: Callable[[Feedback], RobotError | None],
+        *,
+        stoppable: bool = False,
     ) -> Feedback:
-        """Wait on fresh feedback until ``done``; raise ``fault_of``'s fault, on stop() or past ``deadline``."""
+        """Wait on fresh feedback until ``done``; raise ``fault_of``'s fault, past ``deadline``,
+        or (``stoppable``: inside execute()) after stop()."""
         _, _, reader = self._channels()
         while True:
             fb = reader.wait_next(self.config.feedback_timeout_s)
@@ -374,7 +377,7 @@ class DobotCR5Robot(Robot):
                 raise fault
             if done(fb):
                 return fb
-            if self._stop_requested.is_set():
+            if stoppable and self._stop_requested.is_set():
                 raise ExecutionStopped(f"stop() was called while {what}")
             if time.monotonic() > deadline:
                 raise RobotTimeout(f"timed out {what} (mode {fb.mode})")
