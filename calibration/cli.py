@@ -87,7 +87,9 @@ def load_calibration_config(path: str | Path) -> CalibrationConfig:
     base = path.resolve().parent
 
     def resolve(p: Path | None) -> Path | None:
-        return None if p is None or p.is_absolute() else (base / p).resolve()
+        if p is None or p.is_absolute():
+            return p
+        return (base / p).resolve()
 
     robot_config = resolve(cfg.robot_config)
     if not robot_config.is_file():

@@ -197,8 +197,8 @@ def run_calibration(
         check_pose_diversity(np.stack(planned_flange) if planned_flange else np.zeros((0, 4, 4)))
     except DegeneratePoseSetError as exc:
         raise DegeneratePoseSetError(
-            f"pose set refused before moving: {exc}; {len(plan.poses)} of {len(candidates)} poses reachable "
-            "(raise poses.tilt_deg, or move the start pose / board so that more poses are reachable)"
+            f"pose set refused before moving: {exc}; {len(plan.poses)} of {len(candidates)} poses pass IK, limits and "
+            "safety (raise poses.tilt_deg, or move the start pose / board so that more poses are reachable)"
         ) from None
     ask(f"visit {len(plan.poses)} calibration poses around the board")
 

@@ -1,0 +1,90 @@
+"""hand-eye-calibrate: board, run (mock), solve, and the error exits."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from calibration.board import BoardSpec
+from calibration.cli import load_calibration_config, main
+from estimator.config import ConfigError, load_config
+from robot_app.kinematics import read_T_flange_camera
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / "configs" / "calibration" / "cr5_d435.yaml"
+
+
+def _config(tmp_path: Path, **changes) -> Path:
+    """The shipped config with absolute paths and ``changes`` applied, written to tmp_path."""
+    data = yaml.safe_load(CONFIG.read_text())
+    data["robot_config"] = str(REPO / "configs" / "robot" / "cr5.yaml")
+    data["output_file"] = str(tmp_path / "hand_eye.yaml")
+    data["capture_root"] = str(tmp_path / "captures")
+    for key, value in changes.items():
+        data[key] = value
+    path = tmp_path / "calib.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_shipped_config_loads():
+    cfg = load_calibration_config(CONFIG)
+    assert cfg.output_file == REPO / "configs" / "calibration" / "hand_eye.yaml"
+    assert cfg.robot_config == REPO / "configs" / "robot" / "cr5.yaml"
+    assert cfg.backend == "mock" and cfg.mock is not None
+    assert 15 <= cfg.poses.num_poses <= 20 and 15 <= cfg.poses.tilt_deg <= 30
+
+
+def test_board_command(tmp_path, capsys):
+    out = tmp_path / "board.png"
+    assert main(["board", "--out", str(out), "--squares", "6x4", "--square-mm", "40", "--marker-mm", "30",
+                 "--dict", "DICT_4X4_50", "--legacy", "--dpi", "200"]) == 0
+    spec = load_config(tmp_path / "board.yaml", BoardSpec)
+    assert spec == BoardSpec(6, 4, 0.040, 0.030, "DICT_4X4_50", True)
+    assert out.is_file() and "print at actual size" in capsys.readouterr().out
+
+
+def test_board_command_bad_values(tmp_path, capsys):
+    assert main(["board", "--out", str(tmp_path / "b.png"), "--square-mm", "20", "--marker-mm", "25"]) == 2
+    assert "marker_length_m" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["board", "--out", str(tmp_path / "b.png"), "--squares", "seven"])
+
+
+def test_run_then_solve_offline(tmp_path, capsys):
+    config = _config(tmp_path, poses={"num_poses": 8, "seed": 1})
+    capture = tmp_path / "cap"
+    assert main(["run", "--config", str(config), "--backend", "mock", "--capture-dir", str(capture)]) == 0
+    out = capsys.readouterr()
+    assert "chosen:" in out.out and f"wrote {tmp_path / 'hand_eye.yaml'}" in out.out
+    # The test's robot config reads its hand-eye file from elsewhere: the tool says so.
+    assert "warning: the robot config" in out.err
+    first = read_T_flange_camera(tmp_path / "hand_eye.yaml")
+    assert main(["solve", "--from", str(capture), "--config", str(config)]) == 0
+    assert "previous calibration kept as" in capsys.readouterr().out
+    np.testing.assert_allclose(read_T_flange_camera(tmp_path / "hand_eye.yaml"), first, atol=1e-6)
+    np.testing.assert_allclose(read_T_flange_camera(tmp_path / "hand_eye.yaml.bak"), first, atol=1e-6)
+    assert main(["solve", "--from", str(capture), "--config", str(config), "--dry-run",
+                 "--out", str(tmp_path / "other.yaml")]) == 0
+    assert not (tmp_path / "other.yaml").exists()
+
+
+def test_config_errors_exit_2_naming_file_and_key(tmp_path, capsys):
+    config = _config(tmp_path, poses={"tilt_deg": 80.0})
+    assert main(["run", "--config", str(config)]) == 2
+    err = capsys.readouterr().err
+    assert str(config) in err and "poses.tilt_deg" in err
+    with pytest.raises(ConfigError, match="unknown key 'speed'"):
+        load_calibration_config(_config(tmp_path, speed=3))
+
+
+def test_calibration_failure_exits_1(tmp_path, capsys):
+    mock = yaml.safe_load(CONFIG.read_text())["mock"]
+    mock["board_center_base_m"] = [0.45, 0.8, 0.0]
+    config = _config(tmp_path, mock=mock)
+    assert main(["run", "--config", str(config), "--capture-dir", str(tmp_path / "c")]) == 1
+    assert "board not visible" in capsys.readouterr().err
+    assert not (tmp_path / "hand_eye.yaml").exists()
