@@ -27,6 +27,7 @@ from robot_app.kinematics import RobotModel
 
 ROBOT = Path(__file__).resolve().parents[2] / "configs" / "robot" / "cr5.yaml"
 BOARD = BoardSpec()
+FIFTEEN = PoseSetConfig(num_poses=15)
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +39,7 @@ def _rig_config(model: RobotModel, **overrides) -> MockRigConfig:
     return replace(MockRigConfig(initial_q_rad=tuple(model.home_q), board_yaw_rad=0.2), **overrides)
 
 
-def _run(model, rig_cfg, capture_dir, poses=PoseSetConfig(num_poses=15), **kwargs):
+def _run(model, rig_cfg, capture_dir, poses=FIFTEEN, **kwargs):
     arm, camera, truth = make_mock_rig(model, BOARD, rig_cfg)
     with arm, camera:
         outcome = run_calibration(arm, camera, model, board=BOARD, start_q=model.home_q, poses=poses,
