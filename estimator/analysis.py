@@ -1,0 +1,527 @@
+"""Vectorised parallel-jaw grasp analysis: collision, finger contacts, force closure, emptiness.
+
+One module serves label generation (grasps against a single object mesh in its own frame),
+evaluation and the mock gripper (grasps against all objects of a world plus the table).
+
+Grasps are arrays in the scene frame: ``R`` (N, 3, 3) with the gripper axes as columns
+(x = approach, y = closing direction, z = finger height), ``t`` (N, 3) the grasp centre [m],
+``width`` (N,) the opening [m], ``depth`` (N,) how far the fingertips reach past ``t`` along x [m].
+Scalars broadcast for width and depth.
+
+Gripper geometry is the box model of :class:`estimator.gripper.GripperConfig`;
+:func:`gripper_boxes` is its one implementation, used by both the mesh analysis and the
+GraspNet-style point-cloud collision check (:func:`graspnet_collision`).
+
+Contacts (:func:`close_fingers`): each finger starts at its inner face (y = -w/2 or +w/2) and
+closes toward the centre (y = 0) along rays on a grid across the finger pad: ``finger_rays_x``
+lines from the fingertip (x = depth, Dex-Net/GraspNet's line of action) toward the finger base and
+``finger_rays_z`` rows over the finger height.  The finger's contact is the centroid of the hits
+within ``contact_patch_tolerance_m`` of its first hit (a flat pad touches a flat face over a
+patch), with their mean outward surface normal.  A first hit on a back face means the finger
+started inside an object (a collision).
+
+Force closure (antipodal test, GraspNet/Dex-Net convention): with contacts c0, c1 and outward
+normals n0, n1, the grasp holds with friction mu if the angle between each inward normal and the
+contact line is at most atan(mu).  The label is the smallest mu of ``mu_grid`` (default 0.1, 0.2,
+..., 1.2) that holds, or -1 if none does, or if the grasp is invalid (a finger touches nothing,
+the fingers touch different objects, the width does not fit the gripper).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+import trimesh
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from estimator.config import check
+from estimator.gripper import GripperConfig
+
+__all__ = [
+    "BOX_CORRIDOR",
+    "BOX_INNER",
+    "BOX_LEFT",
+    "BOX_NAMES",
+    "BOX_PALM",
+    "BOX_RIGHT",
+    "AnalysisConfig",
+    "AnalysisScene",
+    "FingerContacts",
+    "GraspAnalysis",
+    "analyze",
+    "close_fingers",
+    "force_closure_mu",
+    "gripper_boxes",
+    "graspnet_collision",
+    "min_friction",
+    "points_in_boxes",
+    "table_grid_points",
+]
+
+BOX_LEFT, BOX_RIGHT, BOX_PALM, BOX_CORRIDOR, BOX_INNER = range(5)
+BOX_NAMES = ("left_finger", "right_finger", "palm", "corridor", "inner")
+_COLLISION_BOXES = (BOX_LEFT, BOX_RIGHT, BOX_PALM, BOX_CORRIDOR)
+_MAX_PAIRS = 4_000_000  # grasp-point pairs per chunk in points_in_boxes (memory bound)
+
+
+@dataclass(frozen=True)
+class AnalysisConfig:
+    """Settings of the grasp analysis (module docstring).
+
+    Attributes:
+        mu_grid: friction coefficients tried, ascending.
+        finger_rays_x: contact rays along the finger length (1 = fingertip line only).
+        finger_rays_z: contact rays across the finger height.
+        contact_patch_tolerance_m: hits this close to a finger's first hit form its contact patch [m].
+        angle_tolerance_rad: slack on the friction-cone test for float32 ray-casting round-off [rad].
+    """
+
+    mu_grid: tuple[float, ...] = tuple(round(0.1 * k, 1) for k in range(1, 13))
+    finger_rays_x: int = 3
+    finger_rays_z: int = 1
+    contact_patch_tolerance_m: float = 0.001
+    angle_tolerance_rad: float = 1e-5
+
+    def __post_init__(self) -> None:
+        grid = np.asarray(self.mu_grid, dtype=np.float64)
+        check(grid.size > 0 and bool(np.all(grid > 0)), "mu_grid", f"must be positive values, got {self.mu_grid}")
+        check(bool(np.all(np.diff(grid) > 0)), "mu_grid", f"must be strictly ascending, got {self.mu_grid}")
+        check(self.finger_rays_x >= 1, "finger_rays_x", f"must be >= 1, got {self.finger_rays_x}")
+        check(self.finger_rays_z >= 1, "finger_rays_z", f"must be >= 1, got {self.finger_rays_z}")
+        check(self.contact_patch_tolerance_m >= 0, "contact_patch_tolerance_m",
+              f"must be >= 0, got {self.contact_patch_tolerance_m}")
+        check(self.angle_tolerance_rad >= 0, "angle_tolerance_rad", f"must be >= 0, got {self.angle_tolerance_rad}")
+
+
+# --------------------------------------------------------------------------- inputs and boxes
+
+
+def _grasp_arrays(
+    R: ArrayLike, t: ArrayLike, width: ArrayLike, depth: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    R = np.asarray(R, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    if R.ndim != 3 or R.shape[1:] != (3, 3):
+        raise ValueError(f"R must be (N, 3, 3), got {R.shape}")
+    n = len(R)
+    if t.shape != (n, 3):
+        raise ValueError(f"t must be ({n}, 3) to match R, got {t.shape}")
+    try:
+        w = np.broadcast_to(np.asarray(width, dtype=np.float64), (n,)).copy()
+        d = np.broadcast_to(np.asarray(depth, dtype=np.float64), (n,)).copy()
+    except ValueError as exc:
+        raise ValueError(f"width and depth must be scalars or ({n},) arrays") from exc
+    if not (np.isfinite(R).all() and np.isfinite(t).all() and np.isfinite(w).all() and np.isfinite(d).all()):
+        raise ValueError("grasp arrays contain non-finite values")
+    if (w <= 0).any():
+        raise ValueError(f"grasp widths must be > 0, got min {w.min()}")
+    return R, t, w, d
+
+
+def gripper_boxes(gripper: GripperConfig, width: ArrayLike, depth: ArrayLike) -> NDArray[np.float64]:
+    """The gripper's boxes in the grasp frame: (N, 5, 2, 3) = (grasp, box, lo/hi, xyz) [m].
+
+    Boxes (index constants ``BOX_*``), for opening w, depth d, finger base x_b =
+    ``gripper.finger_base_x(d)``, palm back x_p = x_b - palm thickness, finger width fw, height h:
+
+    * left finger: x in (x_b, d), y in (-w/2 - fw, -w/2), |z| < h/2; right finger: y in (w/2, w/2 + fw);
+    * palm: x in (x_p, x_b), |y| < w/2 + fw; corridor: x in (x_p - corridor, x_p), same y;
+    * inner (the closing region): x in (x_b, d), |y| < w/2.
+    """
+    w = np.atleast_1d(np.asarray(width, dtype=np.float64))
+    d = np.broadcast_to(np.asarray(depth, dtype=np.float64), w.shape)
+    xb = gripper.finger_base_x(d)
+    xp = xb - gripper.palm_thickness_m
+    outer = 0.5 * w + gripper.finger_width_m
+    half_h = np.full_like(w, 0.5 * gripper.height_m)
+    lo = np.empty((len(w), 5, 3))
+    hi = np.empty((len(w), 5, 3))
+    rows = {
+        BOX_LEFT: ((xb, -outer), (d, -0.5 * w)),
+        BOX_RIGHT: ((xb, 0.5 * w), (d, outer)),
+        BOX_PALM: ((xp, -outer), (xb, outer)),
+        BOX_CORRIDOR: ((xp - gripper.approach_corridor_m, -outer), (xp, outer)),
+        BOX_INNER: ((xb, -0.5 * w), (d, 0.5 * w)),
+    }
+    for b, ((x0, y0), (x1, y1)) in rows.items():
+        lo[:, b] = np.stack([x0, y0, -half_h], axis=1)
+        hi[:, b] = np.stack([x1, y1, half_h], axis=1)
+    return np.stack([lo, hi], axis=2)
+
+
+def points_in_boxes(
+    points: NDArray[np.float64],
+    R: NDArray[np.float64],
+    t: NDArray[np.float64],
+    boxes: NDArray[np.float64],
+    tree: cKDTree | None = None,
+) -> NDArray[np.int64]:
+    """Count points strictly inside each grasp's boxes: (N, B) counts.
+
+    Args:
+        points: (M, 3) points in the scene frame.
+        R, t: (N, 3, 3), (N, 3) grasp poses in the scene frame.
+        boxes: (N, B, 2, 3) lo/hi corners in each grasp frame (e.g. a slice of :func:`gripper_boxes`).
+        tree: a ``cKDTree`` of ``points`` to reuse (built if None).
+
+    Candidate points come from a ball query around each box centre (radius = half diagonal), so
+    the cost scales with the points near each grasp, not with N x M.
+    """
+    n, nb = boxes.shape[:2]
+    counts = np.zeros((n, nb), dtype=np.int64)
+    if n == 0 or len(points) == 0:
+        return counts
+    tree = cKDTree(points) if tree is None else tree
+    lo, hi = boxes[:, :, 0], boxes[:, :, 1]
+    centre_g = 0.5 * (lo + hi)
+    radius = 0.5 * np.linalg.norm(hi - lo, axis=-1)
+    centre_w = t[:, None, :] + np.einsum("nij,nbj->nbi", R, centre_g)
+    nonempty = np.all(hi > lo, axis=-1)
+    for b in range(nb):
+        todo = np.flatnonzero(nonempty[:, b])
+        start = 0
+        while start < len(todo):
+            # Size the chunk from the expected neighbour count of the first grasps.
+            probe = todo[start:start + 64]
+            est = max(1.0, float(np.mean(tree.query_ball_point(centre_w[probe, b], radius[probe, b],
+                                                               return_length=True))))
+            stop = start + max(1, int(_MAX_PAIRS / est))
+            idx = todo[start:stop]
+            start = stop
+            lists = tree.query_ball_point(centre_w[idx, b], radius[idx, b], workers=-1)
+            lengths = np.fromiter(map(len, lists), dtype=np.int64, count=len(idx))
+            total = int(lengths.sum())
+            if total == 0:
+                continue
+            pts = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=total)
+            owner = np.repeat(np.arange(len(idx)), lengths)
+            g = idx[owner]
+            q = np.einsum("nij,ni->nj", R[g], points[pts] - t[g])  # R^T (p - t): grasp frame
+            inside = np.all((q > lo[g, b]) & (q < hi[g, b]), axis=1)
+            counts[idx, b] += np.bincount(owner, weights=inside, minlength=len(idx)).astype(np.int64)
+    return counts
+
+
+# --------------------------------------------------------------------------- scene
+
+
+class AnalysisScene:
+    """Posed watertight meshes (+ an optional table plane) prepared for grasp analysis.
+
+    Args:
+        meshes: object meshes in their object frames.
+        object_ids: the id reported for each mesh.
+        poses: (N, 4, 4) ``T_scene_object`` per mesh; None = identity (meshes already in the scene frame).
+        table_z_m: the table is the half-space z < table_z_m; None = no table (single-object analysis).
+        point_spacing_m: surface sampling density for the box collision test [m].
+        seed: seed of the surface sampling.
+
+    Raises:
+        ValueError: no meshes, or lengths that do not match.
+    """
+
+    def __init__(
+        self,
+        meshes: Sequence[trimesh.Trimesh],
+        object_ids: Sequence[int],
+        poses: ArrayLike | None = None,
+        *,
+        table_z_m: float | None = 0.0,
+        point_spacing_m: float = 0.003,
+        seed: int = 0,
+    ) -> None:
+        if len(meshes) == 0:
+            raise ValueError("AnalysisScene needs at least one object mesh")
+        if len(object_ids) != len(meshes):
+            raise ValueError(f"{len(meshes)} meshes but {len(object_ids)} object ids")
+        if point_spacing_m <= 0:
+            raise ValueError(f"point_spacing_m must be > 0, got {point_spacing_m}")
+        T = np.broadcast_to(np.eye(4), (len(meshes), 4, 4)) if poses is None else np.asarray(poses, dtype=np.float64)
+        if T.shape != (len(meshes), 4, 4):
+            raise ValueError(f"poses must be ({len(meshes)}, 4, 4), got {T.shape}")
+        self.object_ids = np.asarray(object_ids, dtype=np.int64)
+        self.table_z_m = table_z_m
+        self._scene = o3d.t.geometry.RaycastingScene()
+        rng = np.random.default_rng(seed)
+        points, owners = [], []
+        for mesh, Ti, object_id in zip(meshes, T, self.object_ids):
+            verts = mesh.vertices @ Ti[:3, :3].T + Ti[:3, 3]
+            self._scene.add_triangles(o3d.core.Tensor(verts.astype(np.float32)),
+                                      o3d.core.Tensor(mesh.faces.astype(np.uint32)))
+            count = int(np.ceil(mesh.area / point_spacing_m**2))
+            sampled, _ = trimesh.sample.sample_surface(mesh, count, seed=rng)
+            p = np.vstack([mesh.vertices, sampled]) @ Ti[:3, :3].T + Ti[:3, 3]
+            points.append(p)
+            owners.append(np.full(len(p), object_id, dtype=np.int64))
+        self.points = np.vstack(points)
+        self.point_object_ids = np.concatenate(owners)
+        self.tree = cKDTree(self.points)
+
+    @classmethod
+    def single(cls, mesh: trimesh.Trimesh, object_id: int = 0, **kwargs) -> AnalysisScene:
+        """One mesh in its own frame and no table (per-object label generation)."""
+        kwargs.setdefault("table_z_m", None)
+        return cls([mesh], [object_id], None, **kwargs)
+
+    def cast(
+        self, origins: NDArray[np.float64], directions: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+        """Cast rays (M, 3) + (M, 3) unit directions -> t_hit (inf on miss), object id (-1), normals (M, 3)."""
+        rays = np.concatenate([origins, directions], axis=1).astype(np.float32)
+        out = self._scene.cast_rays(o3d.core.Tensor(rays))
+        t_hit = out["t_hit"].numpy().astype(np.float64)
+        geom = out["geometry_ids"].numpy()
+        hit = np.isfinite(t_hit)
+        obj = np.full(len(t_hit), -1, dtype=np.int64)
+        obj[hit] = self.object_ids[geom[hit]]
+        return t_hit, obj, out["primitive_normals"].numpy().astype(np.float64)
+
+    def occupied(self, points: ArrayLike) -> NDArray[np.bool_]:
+        """(M,) True where points (M, 3) lie inside an object (not the table)."""
+        p = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+        return self._scene.compute_occupancy(o3d.core.Tensor(p), nsamples=3).numpy() > 0
+
+
+# --------------------------------------------------------------------------- contacts and friction
+
+
+@dataclass(frozen=True, eq=False)
+class FingerContacts:
+    """Where each finger stops when closing (finger 0 starts at y = -w/2, finger 1 at y = +w/2).
+
+    Attributes:
+        points: (N, 2, 3) contact points in the scene frame (nan where no hit).
+        normals: (N, 2, 3) outward unit surface normals at the contacts (nan where no hit).
+        hit: (N, 2) the finger touched a surface before reaching the centre.
+        object_id: (N, 2) the touched object (-1 where no hit).
+        start_inside: (N, 2) the finger started inside an object.
+    """
+
+    points: NDArray[np.float64]
+    normals: NDArray[np.float64]
+    hit: NDArray[np.bool_]
+    object_id: NDArray[np.int64]
+    start_inside: NDArray[np.bool_]
+
+    @property
+    def same_object(self) -> NDArray[np.bool_]:
+        """(N,) both fingers touch the same object from outside."""
+        both = self.hit.all(axis=1) & ~self.start_inside.any(axis=1)
+        return both & (self.object_id[:, 0] == self.object_id[:, 1])
+
+    @property
+    def width(self) -> NDArray[np.float64]:
+        """(N,) distance between the two contacts [m] (nan unless both fingers hit)."""
+        return np.linalg.norm(self.points[:, 1] - self.points[:, 0], axis=1)
+
+
+def close_fingers(
+    scene: AnalysisScene,
+    R: ArrayLike,
+    t: ArrayLike,
+    width: ArrayLike,
+    depth: ArrayLike,
+    gripper: GripperConfig,
+    config: AnalysisConfig | None = None,
+) -> FingerContacts:
+    """Close both fingers from +-width/2 toward the centre by ray casting (module docstring)."""
+    config = config or AnalysisConfig()
+    R, t, w, d = _grasp_arrays(R, t, width, depth)
+    n, kx, kz = len(R), config.finger_rays_x, config.finger_rays_z
+    xb = gripper.finger_base_x(d)
+    x = d[:, None] - (d - xb)[:, None] * (np.arange(kx) / kx)[None, :]  # (N, kx), fingertip first
+    z = ((np.arange(kz) + 0.5) / kz - 0.5) * gripper.height_m if kz > 1 else np.zeros(1)
+    side = np.array([-1.0, 1.0])  # finger 0 at -y, finger 1 at +y
+    ax, ay, az = R[:, :, 0], R[:, :, 1], R[:, :, 2]
+    # origins (N, 2, kx, kz, 3) = t + x ax + side w/2 ay + z az
+    origins = (t[:, None, None, None, :]
+               + x[:, None, :, None, None] * ax[:, None, None, None, :]
+               + (side[None, :] * 0.5 * w[:, None])[:, :, None, None, None] * ay[:, None, None, None, :]
+               + z[None, None, None, :, None] * az[:, None, None, None, :])
+    dirs = np.broadcast_to(-side[None, :, None, None, None] * ay[:, None, None, None, :], origins.shape)
+    k = kx * kz
+    t_hit, obj, nrm = scene.cast(origins.reshape(-1, 3), dirs.reshape(-1, 3))
+    t_hit, obj, nrm = t_hit.reshape(n, 2, k), obj.reshape(n, 2, k), nrm.reshape(n, 2, k, 3)
+    o, dv = origins.reshape(n, 2, k, 3), dirs.reshape(n, 2, k, 3)
+    reach = 0.5 * w[:, None, None] + 1e-9
+    ray_hit = t_hit <= reach
+    travel = np.where(ray_hit, t_hit, np.inf)
+    first = np.argmin(travel, axis=2)  # (N, 2)
+    first_t = np.take_along_axis(travel, first[..., None], axis=2)[..., 0]
+    first_obj = np.take_along_axis(obj, first[..., None], axis=2)[..., 0]
+    facing = np.einsum("nfkc,nfkc->nfk", nrm, dv)
+    first_facing = np.take_along_axis(facing, first[..., None], axis=2)[..., 0]
+    hit = np.isfinite(first_t)
+    start_inside = hit & (first_facing > 0)
+    patch = ray_hit & (travel <= first_t[..., None] + config.contact_patch_tolerance_m)
+    patch &= (obj == first_obj[..., None]) & (facing < 0)
+    count = patch.sum(axis=2)
+    ok = hit & ~start_inside & (count > 0)
+    safe = np.maximum(count, 1)[..., None]
+    pts = np.einsum("nfk,nfkc->nfc", patch, o + np.where(ray_hit, t_hit, 0.0)[..., None] * dv) / safe
+    nsum = np.einsum("nfk,nfkc->nfc", patch, nrm)
+    normals = nsum / np.maximum(np.linalg.norm(nsum, axis=-1, keepdims=True), 1e-12)
+    pts[~ok] = np.nan
+    normals[~ok] = np.nan
+    return FingerContacts(pts, normals, hit, np.where(hit, first_obj, -1), start_inside)
+
+
+def force_closure_mu(
+    contacts: FingerContacts, config: AnalysisConfig | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Antipodal friction test -> (mu label on the grid or -1, continuous required mu or inf), (N,) each."""
+    config = config or AnalysisConfig()
+    c0, c1 = contacts.points[:, 0], contacts.points[:, 1]
+    n0, n1 = contacts.normals[:, 0], contacts.normals[:, 1]
+    line = c1 - c0
+    length = np.linalg.norm(line, axis=1)
+    valid = contacts.same_object & (length > 1e-6)
+    u = line / np.where(valid, length, 1.0)[:, None]
+    # Finger 0 pushes along +u into the object at c0 (inward normal -n0); finger 1 along -u at c1.
+    cos = np.minimum(np.einsum("ij,ij->i", -n0, u), np.einsum("ij,ij->i", n1, u))
+    angle = np.arccos(np.clip(np.where(valid, cos, -1.0), -1.0, 1.0))
+    required = np.where(valid & (angle < np.pi / 2), np.tan(np.minimum(angle, np.pi / 2 - 1e-12)), np.inf)
+    grid = np.asarray(config.mu_grid, dtype=np.float64)
+    k = np.searchsorted(np.arctan(grid), angle - config.angle_tolerance_rad, side="left")
+    mu = np.where(valid & (k < len(grid)), grid[np.minimum(k, len(grid) - 1)], -1.0)
+    return mu, required
+
+
+def _width_fits(gripper: GripperConfig, w: NDArray[np.float64]) -> NDArray[np.bool_]:
+    return (w <= gripper.max_width_m + 1e-9) & (w >= gripper.min_width_m)
+
+
+def min_friction(
+    scene: AnalysisScene,
+    R: ArrayLike,
+    t: ArrayLike,
+    width: ArrayLike,
+    depth: ArrayLike,
+    gripper: GripperConfig,
+    config: AnalysisConfig | None = None,
+) -> NDArray[np.float64]:
+    """(N,) smallest mu of the grid giving force closure, -1 if none (no collision test; fast path)."""
+    R, t, w, d = _grasp_arrays(R, t, width, depth)
+    contacts = close_fingers(scene, R, t, w, d, gripper, config)
+    mu, _ = force_closure_mu(contacts, config)
+    return np.where(_width_fits(gripper, w), mu, -1.0)
+
+
+@dataclass(frozen=True, eq=False)
+class GraspAnalysis:
+    """Per-grasp analysis results, (N,) arrays unless noted.
+
+    Attributes:
+        collision: the open gripper (fingers, palm, approach corridor) intersects an object or the table.
+        empty: no finger ray touches anything between the fingers.
+        mu: smallest grid mu giving force closure; -1 if none or invalid (module docstring).
+        mu_required: continuous mu needed (tan of the larger cone angle); inf if invalid.
+        object_id: the object both fingers touch (the object the grasp takes); -1 if none.
+        contacts: (N, 2, 3) finger contact points (nan where a finger touches nothing).
+        normals: (N, 2, 3) outward surface normals at the contacts (nan where none).
+        width_fits: min_width_m <= width <= max_width_m of the gripper.
+        contact_width: distance between the two contacts [m] (the closed opening; nan if not both).
+    """
+
+    collision: NDArray[np.bool_]
+    empty: NDArray[np.bool_]
+    mu: NDArray[np.float64]
+    mu_required: NDArray[np.float64]
+    object_id: NDArray[np.int64]
+    contacts: NDArray[np.float64]
+    normals: NDArray[np.float64]
+    width_fits: NDArray[np.bool_]
+    contact_width: NDArray[np.float64]
+
+    def good(self, mu_max: float = 1.2) -> NDArray[np.bool_]:
+        """(N,) collision-free, non-empty, fitting grasps taking an object with 0 < mu <= mu_max."""
+        return (~self.collision & ~self.empty & self.width_fits & (self.object_id >= 0)
+                & (self.mu > 0) & (self.mu <= mu_max + 1e-9))
+
+
+def _collision(
+    scene: AnalysisScene, R: NDArray[np.float64], t: NDArray[np.float64], boxes: NDArray[np.float64]
+) -> NDArray[np.bool_]:
+    b = boxes[:, list(_COLLISION_BOXES)]
+    hit = (points_in_boxes(scene.points, R, t, b, scene.tree) > 0).any(axis=1)
+    lo, hi = b[:, :, 0], b[:, :, 1]
+    solid = np.all(hi > lo, axis=-1)
+    centres = t[:, None, :] + np.einsum("nij,nbj->nbi", R, 0.5 * (lo + hi))
+    # A box wholly inside an object holds no surface point: test the box centres' occupancy too.
+    hit |= (scene.occupied(centres.reshape(-1, 3)).reshape(solid.shape) & solid).any(axis=1)
+    if scene.table_z_m is not None:
+        half_z = np.einsum("nk,nbk->nb", np.abs(R[:, 2, :]), 0.5 * (hi - lo))
+        hit |= (solid & (centres[:, :, 2] - half_z < scene.table_z_m)).any(axis=1)
+    return hit
+
+
+def analyze(
+    scene: AnalysisScene,
+    R: ArrayLike,
+    t: ArrayLike,
+    width: ArrayLike,
+    depth: ArrayLike,
+    gripper: GripperConfig,
+    config: AnalysisConfig | None = None,
+) -> GraspAnalysis:
+    """Full analysis of N grasps against ``scene`` (collision, contacts, mu, emptiness, object)."""
+    R, t, w, d = _grasp_arrays(R, t, width, depth)
+    contacts = close_fingers(scene, R, t, w, d, gripper, config)
+    mu, required = force_closure_mu(contacts, config)
+    fits = _width_fits(gripper, w)
+    mu = np.where(fits, mu, -1.0)
+    collision = _collision(scene, R, t, gripper_boxes(gripper, w, d)) | contacts.start_inside.any(axis=1)
+    same = contacts.same_object
+    return GraspAnalysis(
+        collision=collision,
+        empty=~contacts.hit.any(axis=1),
+        mu=mu,
+        mu_required=np.where(fits, required, np.inf),
+        object_id=np.where(same, contacts.object_id[:, 0], -1),
+        contacts=contacts.points,
+        normals=contacts.normals,
+        width_fits=fits,
+        contact_width=np.where(same, contacts.width, np.nan),
+    )
+
+
+# --------------------------------------------------------------------------- GraspNet evaluation model
+
+
+def graspnet_collision(
+    points: ArrayLike,
+    R: ArrayLike,
+    t: ArrayLike,
+    width: ArrayLike,
+    depth: ArrayLike,
+    gripper: GripperConfig,
+    empty_thresh: int = 10,
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """graspnetAPI's evaluation collision model on a point cloud -> (collision, empty), (N,) each.
+
+    ``points`` (M, 3) are the scene points in the grasps' frame (posed model points, voxel-sampled,
+    plus :func:`table_grid_points`).  A grasp collides if any point lies in a finger, the palm or
+    the approach corridor box (:func:`gripper_boxes`; with ``configs/gripper/graspnet_eval.yaml``
+    these are graspnetAPI's boxes); it is empty if fewer than ``empty_thresh`` points lie in the
+    inner box.  graspnetAPI's ``collision_mask`` is ``collision | empty``.
+    """
+    R, t, w, d = _grasp_arrays(R, t, width, depth)
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    counts = points_in_boxes(p, R, t, gripper_boxes(gripper, w, d))
+    collision = (counts[:, list(_COLLISION_BOXES)] > 0).any(axis=1)
+    return collision, counts[:, BOX_INNER] < empty_thresh
+
+
+def table_grid_points(
+    size_m: tuple[float, float] = (1.0, 1.0), thickness_m: float = 0.05, grid_m: float = 0.008
+) -> NDArray[np.float64]:
+    """graspnetAPI's table point grid in the table frame: x, y centred, z in [-thickness, 0]; (M, 3)."""
+    axes = [np.linspace(-0.5 * size_m[0], 0.5 * size_m[0], int(size_m[0] / grid_m)),
+            np.linspace(-0.5 * size_m[1], 0.5 * size_m[1], int(size_m[1] / grid_m)),
+            np.linspace(-thickness_m, 0.0, int(thickness_m / grid_m))]
+    return np.stack(np.meshgrid(*axes, indexing="xy"), axis=-1).reshape(-1, 3)

@@ -1,0 +1,310 @@
+"""Seeded, deterministic tabletop scenes: "packed" (upright, apart) and "pile" (dropped on each other).
+
+Frames: poses are ``T_table_object`` in the table frame (z up, table surface z = 0); the
+workspace is an axis-aligned rectangle on the table (default 0.3 m x 0.3 m centred at the origin).
+
+* packed (VGN's packed scenes): each object stands in the stable pose nearest its shipped
+  orientation ("upright"), random yaw, its footprint inside the workspace, at least
+  ``clearance_m`` from every other object, resting on the table.
+* pile (VGN's pile scenes, without physics): each object takes a random stable pose (drawn by its
+  probability) and random yaw above a random point of the central ``pile_spread`` part of the
+  workspace and is lowered along -z until its first contact with the table or an object already
+  placed (vertical ray casting both ways), stopping ``gap_m`` short.
+
+Either way a placement is accepted only if no surface point of the new object is inside or
+within ``gap_m`` of another object (and vice versa), so objects never interpenetrate.  An object
+that cannot be placed in ``attempts_per_object`` tries is skipped and the next one of the pool is
+drawn, so a scene can end with fewer objects than asked (as in VGN; the shortfall is logged).
+
+Object count: ``num_objects`` (default 5, the evaluation protocol) or, when null,
+Poisson(``poisson_lambda`` = 4) + 1 (VGN/GIGA's training protocol).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import open3d as o3d
+import trimesh
+from numpy.typing import ArrayLike, NDArray
+
+from estimator.config import check, load_config
+from estimator.geometry import rot_z
+from estimator.synthetic.objects import ObjectLibrary, ObjectModel, ObjectSplit, load_object_split
+
+__all__ = ["Scene", "SceneConfig", "generate_scene", "load_scene_config"]
+
+log = logging.getLogger(__name__)
+SCENE_FORMAT_VERSION = 1
+_SURFACE_SPACING_M = 0.004
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """How to generate a scene (module docstring).
+
+    Attributes:
+        layout: ``"packed"`` or ``"pile"``.
+        num_objects: objects per scene; null = Poisson(poisson_lambda) + 1.
+        poisson_lambda: mean of the Poisson part of the training count.
+        object_split: which split the objects come from: ``"seen"``, ``"novel"`` or ``"all"``.
+        workspace_size_m: workspace extent (x, y) on the table [m].
+        workspace_center_m: workspace centre (x, y) in the table frame [m].
+        clearance_m: packed: minimum gap between objects [m].
+        pile_spread: pile: drop points are drawn in this central fraction of the workspace.
+        gap_m: placed objects float this far above their support [m] (avoids touching faces that
+            round-off could turn into overlaps).
+        attempts_per_object: placement tries before an object is skipped.
+    """
+
+    layout: Literal["packed", "pile"] = "packed"
+    num_objects: int | None = 5
+    poisson_lambda: float = 4.0
+    object_split: Literal["seen", "novel", "all"] = "seen"
+    workspace_size_m: tuple[float, float] = (0.3, 0.3)
+    workspace_center_m: tuple[float, float] = (0.0, 0.0)
+    clearance_m: float = 0.005
+    pile_spread: float = 0.5
+    gap_m: float = 0.0005
+    attempts_per_object: int = 20
+
+    def __post_init__(self) -> None:
+        check(self.num_objects is None or self.num_objects >= 1, "num_objects",
+              f"must be >= 1 or null, got {self.num_objects}")
+        check(self.poisson_lambda >= 0, "poisson_lambda", f"must be >= 0, got {self.poisson_lambda}")
+        check(min(self.workspace_size_m) > 0, "workspace_size_m", f"must be > 0, got {self.workspace_size_m}")
+        check(self.clearance_m >= 0, "clearance_m", f"must be >= 0, got {self.clearance_m}")
+        check(0 < self.pile_spread <= 1, "pile_spread", f"must be in (0, 1], got {self.pile_spread}")
+        check(self.gap_m >= 0, "gap_m", f"must be >= 0, got {self.gap_m}")
+        check(self.attempts_per_object >= 1, "attempts_per_object", f"must be >= 1, got {self.attempts_per_object}")
+
+
+def load_scene_config(path: str | Path) -> SceneConfig:
+    """Load a scene YAML (``configs/world/scene_*.yaml``)."""
+    return load_config(path, SceneConfig)
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """Objects and their resting poses on the table.
+
+    Attributes:
+        seed: the seed it was generated from (-1 if made by hand).
+        layout: ``"packed"``, ``"pile"`` or a free-form tag.
+        object_ids: (N,) int64 library ids (distinct).
+        poses: (N, 4, 4) ``T_table_object``.
+    """
+
+    seed: int
+    layout: str
+    object_ids: NDArray[np.int64]
+    poses: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        ids = np.asarray(self.object_ids, dtype=np.int64).reshape(-1)
+        poses = np.asarray(self.poses, dtype=np.float64).reshape(len(ids), 4, 4)
+        if len(set(ids.tolist())) != len(ids):
+            raise ValueError(f"scene object ids must be distinct, got {ids.tolist()}")
+        object.__setattr__(self, "object_ids", ids)
+        object.__setattr__(self, "poses", poses)
+
+    def __len__(self) -> int:
+        return len(self.object_ids)
+
+    def to_dict(self) -> dict:
+        """JSON-able dict (names are included for readability and checked on load)."""
+        return {
+            "format_version": SCENE_FORMAT_VERSION,
+            "seed": int(self.seed),
+            "layout": self.layout,
+            "objects": [
+                {"id": int(i), "name": ObjectLibrary.name(int(i)), "T_table_object": T.tolist()}
+                for i, T in zip(self.object_ids, self.poses)
+            ],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "<dict>") -> Scene:
+        """Inverse of :meth:`to_dict`; a wrong version, unknown id or name mismatch -> ValueError."""
+        if data.get("format_version") != SCENE_FORMAT_VERSION:
+            raise ValueError(f"{source}: scene format_version {data.get('format_version')!r}, "
+                             f"expected {SCENE_FORMAT_VERSION}")
+        ids, poses = [], []
+        for k, obj in enumerate(data["objects"]):
+            name = ObjectLibrary.name(int(obj["id"]))
+            if obj.get("name", name) != name:
+                raise ValueError(f"{source}: objects[{k}] id {obj['id']} is {name!r}, file says {obj['name']!r}")
+            ids.append(int(obj["id"]))
+            poses.append(np.asarray(obj["T_table_object"], dtype=np.float64))
+        return cls(int(data["seed"]), str(data["layout"]), np.array(ids, dtype=np.int64),
+                   np.array(poses).reshape(len(ids), 4, 4))
+
+    def save(self, path: str | Path) -> None:
+        """Write the scene as JSON."""
+        Path(path).write_text(json.dumps(self.to_dict(), indent=1))
+
+    @classmethod
+    def load(cls, path: str | Path) -> Scene:
+        """Read a scene JSON written by :meth:`save`."""
+        return cls.from_dict(json.loads(Path(path).read_text()), source=str(path))
+
+
+# --------------------------------------------------------------------------- placement geometry
+
+
+class _Placed:
+    """Meshes placed so far: a ray-casting scene plus their surface samples."""
+
+    def __init__(self) -> None:
+        self.scene = o3d.t.geometry.RaycastingScene()
+        self.points = np.zeros((0, 3))
+        self.count = 0
+
+    def add(self, verts: NDArray[np.float64], faces: NDArray[np.int64], surface: NDArray[np.float64]) -> None:
+        self.scene.add_triangles(o3d.core.Tensor(verts.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
+        self.points = np.vstack([self.points, surface])
+        self.count += 1
+
+
+def _mesh_scene(verts: NDArray[np.float64], faces: NDArray[np.int64]) -> o3d.t.geometry.RaycastingScene:
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(verts.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
+    return scene
+
+
+def _signed_distance(scene: o3d.t.geometry.RaycastingScene, points: NDArray[np.float64]) -> NDArray[np.float64]:
+    return scene.compute_signed_distance(o3d.core.Tensor(points.astype(np.float32)), nsamples=3).numpy()
+
+
+def _vertical_gap(scene: o3d.t.geometry.RaycastingScene, points: NDArray[np.float64], up: bool) -> float:
+    """Smallest distance from ``points`` to ``scene`` along +z (up) or -z; inf if nothing is hit."""
+    rays = np.zeros((len(points), 6), dtype=np.float32)
+    rays[:, :3] = points
+    rays[:, 5] = 1.0 if up else -1.0
+    t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    return float(t.min()) if len(t) else np.inf
+
+
+def _clear_of(placed: _Placed, verts: NDArray[np.float64], faces: NDArray[np.int64],
+              surface: NDArray[np.float64], min_gap: float) -> bool:
+    """No surface point of the new mesh within ``min_gap`` of (or inside) the placed ones, and vice versa."""
+    if placed.count == 0:
+        return True
+    if _signed_distance(placed.scene, surface).min() < min_gap:
+        return False
+    return bool(_signed_distance(_mesh_scene(verts, faces), placed.points).min() >= min_gap)
+
+
+def _surface(model: ObjectModel, rng: np.random.Generator) -> NDArray[np.float64]:
+    mesh = model.simplified
+    count = int(np.ceil(mesh.area / _SURFACE_SPACING_M**2))
+    sampled, _ = trimesh.sample.sample_surface(mesh, count, seed=rng)
+    return np.vstack([mesh.vertices, sampled])
+
+
+def _upright_index(model: ObjectModel) -> int:
+    # The stable pose whose rotation is nearest the shipped orientation.
+    traces = np.trace(model.stable_poses[:, :3, :3], axis1=1, axis2=2)
+    return int(np.argmax(traces))
+
+
+def _transform(T: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
+    return p @ T[:3, :3].T + T[:3, 3]
+
+
+def _try_place(
+    model: ObjectModel, surface_obj: NDArray[np.float64], placed: _Placed, config: SceneConfig,
+    rng: np.random.Generator,
+) -> NDArray[np.float64] | None:
+    """One placement attempt -> ``T_table_object`` or None."""
+    if config.layout == "packed":
+        T_rest = model.stable_poses[_upright_index(model)]
+    else:
+        T_rest = model.stable_poses[rng.choice(len(model.stable_poses), p=model.stable_probabilities)]
+    T = np.eye(4)
+    T[:3, :3] = rot_z(rng.uniform(-np.pi, np.pi)) @ T_rest[:3, :3]
+    verts = _transform(T, model.simplified.vertices)
+    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    centre = np.asarray(config.workspace_center_m)
+    half = 0.5 * np.asarray(config.workspace_size_m)
+    if config.layout == "packed":
+        # Footprint inside the workspace: its AABB centre ranges over the shrunk rectangle.
+        slack = np.maximum(half - 0.5 * (hi - lo)[:2], 0.0)
+        xy = centre + rng.uniform(-slack, slack) - 0.5 * (lo + hi)[:2]
+        T[:3, 3] = (xy[0], xy[1], config.gap_m - lo[2])
+    else:
+        xy = centre + rng.uniform(-1.0, 1.0, 2) * half * config.pile_spread
+        top = max(float(placed.points[:, 2].max()) if placed.count else 0.0, 0.0)
+        T[:3, 3] = (xy[0], xy[1], top + 0.05 - lo[2])  # start 5 cm above everything
+        surface = _transform(T, surface_obj)
+        drop = float(surface[:, 2].min())  # down to the table plane z = 0
+        if placed.count:
+            drop = min(drop, _vertical_gap(placed.scene, surface, up=False))
+            verts_high = _transform(T, model.simplified.vertices)
+            own = _mesh_scene(verts_high, model.simplified.faces)
+            drop = min(drop, _vertical_gap(own, placed.points, up=True))
+        T[2, 3] -= drop - config.gap_m
+    surface = _transform(T, surface_obj)
+    min_gap = config.clearance_m if config.layout == "packed" else 0.0
+    if not _clear_of(placed, _transform(T, model.simplified.vertices), model.simplified.faces, surface, min_gap):
+        return None
+    placed.add(_transform(T, model.simplified.vertices), model.simplified.faces, surface)
+    return T
+
+
+def generate_scene(
+    library: ObjectLibrary,
+    config: SceneConfig | None = None,
+    seed: int = 0,
+    *,
+    object_ids: ArrayLike | None = None,
+    split: ObjectSplit | None = None,
+) -> Scene:
+    """Generate a deterministic scene from ``seed`` (module docstring).
+
+    Args:
+        library: object meshes.
+        config: layout, count, workspace; default :class:`SceneConfig` (packed, 5 objects).
+        seed: the scene seed; the same seed and config give the same scene.
+        object_ids: the pool to draw from, in order of preference after shuffling (default: the
+            ids of ``config.object_split`` in ``split``).
+        split: the object split (default ``configs/world/objects.yaml``).
+
+    Raises:
+        ValueError: an empty pool.
+        KeyError: an unknown object id in ``object_ids``.
+    """
+    config = config or SceneConfig()
+    rng = np.random.default_rng(seed)
+    if object_ids is None:
+        split = split or load_object_split()
+        pool = np.array(split.ids(config.object_split), dtype=np.int64)
+    else:
+        pool = np.unique(np.asarray(object_ids, dtype=np.int64).reshape(-1))
+        for i in pool:
+            library.name(int(i))
+    if len(pool) == 0:
+        raise ValueError("generate_scene needs at least one object id to draw from")
+    wanted = config.num_objects if config.num_objects is not None else int(rng.poisson(config.poisson_lambda)) + 1
+    wanted = min(wanted, len(pool))
+    placed = _Placed()
+    ids, poses = [], []
+    for object_id in rng.permutation(pool):
+        if len(ids) == wanted:
+            break
+        model = library.get(int(object_id))
+        surface = _surface(model, rng)
+        for _ in range(config.attempts_per_object):
+            T = _try_place(model, surface, placed, config, rng)
+            if T is not None:
+                ids.append(int(object_id))
+                poses.append(T)
+                break
+    if len(ids) < wanted:
+        log.info("scene seed %d (%s): placed %d of %d objects", seed, config.layout, len(ids), wanted)
+    return Scene(seed, config.layout, np.array(ids, dtype=np.int64), np.array(poses).reshape(len(ids), 4, 4))
