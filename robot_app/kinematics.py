@@ -36,6 +36,8 @@ DOF = 6
 Vec6 = tuple[float, float, float, float, float, float]
 FLANGE_LINK = "Link6"
 _TWO_PI = 2.0 * math.pi
+# IK gives up on a seed when the error has not dropped by 10 % in this many iterations.
+_STALL_ITERATIONS = 20
 
 
 def _check_vec(values: Sequence[float], key: str, low: float, high: float, unit: str) -> None:
@@ -317,7 +319,8 @@ class RobotModel:
         clipped step, keeping q inside the joint limits.  Attempt 0 starts at ``q_seed``; the
         others at ``q_seed`` plus N(0, 0.4 rad) noise and at uniform samples within pi of the seed
         (alternating).  Joints with more than 2pi of range are unwrapped toward the seed.  Never
-        raises for an unreachable pose: returns ``success=False`` with the best attempt.
+        raises for an unreachable pose: returns ``success=False`` with the best attempt.  A seed
+        is abandoned early when its error stalls.
         Defaults are 0.01 mm and 0.006 deg, ten times tighter than 0.1 mm / 0.05 deg.
         """
         T_target = np.asarray(T_base_target, dtype=np.float64)
@@ -340,7 +343,8 @@ class RobotModel:
                 q = np.clip(q_seed + rng.normal(0.0, 0.4, DOF), lo, hi)
             else:
                 q = rng.uniform(np.maximum(lo, q_seed - math.pi), np.minimum(hi, q_seed + math.pi))
-            for _ in range(max_iterations):
+            attempt_best, last_gain = math.inf, 0
+            for it in range(max_iterations):
                 total += 1
                 J = pin.computeFrameJacobian(model, data, q, fid, lwa)
                 M = data.oMf[fid]
@@ -352,6 +356,10 @@ class RobotModel:
                     best = (cost, q.copy(), pos_err, rot_err)
                 if pos_err <= pos_tol_m and rot_err <= rot_tol_rad:
                     return IKResult(True, self._unwrap_toward(q, q_seed), pos_err, rot_err, total)
+                if cost < 0.9 * attempt_best:
+                    attempt_best, last_gain = cost, it
+                elif it - last_gain >= _STALL_ITERATIONS:  # stuck (unreachable, or at a limit): next seed
+                    break
                 dq = J.T @ np.linalg.solve(J @ J.T + damping, np.concatenate((dp, dw)))
                 step = np.max(np.abs(dq))
                 if step > 0.5:  # far from the goal or near a singularity: keep the linearization valid

@@ -1,10 +1,11 @@
 """Motion planning for one grasp: jerk-limited joint moves (ruckig) and straight TCP lines (toppra).
 
 Every trajectory is sampled at the controller period and verified sample by sample with
-:func:`check_limits`: positions, velocities and accelerations (stored values *and* finite
-differences of the positions) never exceed the model's limits; joint moves also respect the
-jerk limit.  TOPP-RA enforces its limits only at grid points, so the line planner measures the
-sampled trajectory and stretches time until every sample is within the limits.
+:func:`check_limits`: positions, velocities, accelerations and jerks (stored values *and* finite
+differences of the positions) never exceed the model's limits.  Joint moves are jerk-limited by
+construction (ruckig).  TOPP-RA limits velocity and acceleration only at its grid points and
+knows no jerk, so the line planner measures the sampled trajectory and stretches time until
+every sample is within all limits.
 
 Expected failures (unreachable pose, limits, collision) are returned as :class:`PlanFailure`
 values; bad input (wrong shapes, non-finite numbers) raises ``ValueError``.
@@ -40,6 +41,7 @@ __all__ = [
     "PlanStatus",
     "check_limits",
     "gripper_box_tcp",
+    "min_joint_move_time_s",
     "plan_cartesian_line",
     "plan_grasp",
     "plan_joint_move",
@@ -50,6 +52,9 @@ LIMIT_TOLERANCE = 1e-6
 # Line planning: at most this many time stretches before giving up with LIMITS.
 _MAX_STRETCHES = 8
 _STRETCH_MARGIN = 1.002
+# TOPP-RA grid on lines: one point per this many IK samples (5 cm at the default step), at least _MIN_GRID.
+_SAMPLES_PER_GRID = 10
+_MIN_GRID = 5
 
 
 class PlanStatus(enum.Enum):
@@ -184,6 +189,30 @@ def plan_joint_move(q_from: ArrayLike, q_to: ArrayLike, model: RobotModel, perio
     return Trajectory(period, q, qd, qdd)
 
 
+def _min_rest_to_rest_s(distance: float, v: float, a: float, j: float) -> float:
+    """Minimum time [s] of a single-joint rest-to-rest move under velocity/acceleration/jerk limits."""
+    d = abs(distance)
+    if d == 0.0:
+        return 0.0
+
+    def accel_phase_s(vp: float) -> float:  # time from rest to velocity vp (symmetric jerk profile)
+        return vp / a + a / j if vp >= a * a / j else 2.0 * math.sqrt(vp / j)
+
+    if v * accel_phase_s(v) <= d:  # cruise at v; each ramp covers vp * t_acc / 2
+        return 2.0 * accel_phase_s(v) + (d - v * accel_phase_s(v)) / v
+    vp = 0.5 * a * (-a / j + math.sqrt((a / j) ** 2 + 4.0 * d / a))  # peak velocity reaching a
+    if vp < a * a / j:
+        vp = (0.5 * d * math.sqrt(j)) ** (2.0 / 3.0)  # a is never reached
+    return 2.0 * accel_phase_s(vp)
+
+
+def min_joint_move_time_s(q_from: ArrayLike, q_to: ArrayLike, model: RobotModel) -> float:
+    """Lower bound [s] on any rest-to-rest move: the slowest joint's own minimum time (analytic)."""
+    dq = _joint_vector(q_to, "q_to") - _joint_vector(q_from, "q_from")
+    return max(_min_rest_to_rest_s(float(d), float(v), float(a), float(j)) for d, v, a, j in
+               zip(dq, model.max_velocity, model.max_acceleration, model.max_jerk))
+
+
 def _line_poses(T0: NDArray[np.float64], T1: NDArray[np.float64], n: int) -> NDArray[np.float64]:
     """(n + 1, 4, 4) poses from T0 to T1: linear position, slerp orientation."""
     s = np.linspace(0.0, 1.0, n + 1)
@@ -215,7 +244,7 @@ def plan_cartesian_line(
     step above ``max_joint_step_rad`` between samples and no elbow/wrist branch flip.  TOPP-RA
     then time-parameterizes the joint spline under the velocity and acceleration limits; the
     result is sampled every ``period_s`` and stretched in time until every sample is within the
-    limits (jerk is not limited on lines).
+    velocity, acceleration and jerk limits.
 
     Returns:
         the trajectory (last sample = the line's end, at rest), or a PlanFailure with
@@ -256,8 +285,8 @@ def plan_cartesian_line(
 
 
 def _time_parameterize(path_q: NDArray[np.float64], model: RobotModel, period: float) -> Trajectory | PlanFailure:
-    """TOPP-RA over the joint waypoints, then sample at ``period`` and stretch time until within limits."""
-    # Arc-length-like path parameter so the grid is even in joint space.
+    """TOPP-RA over the joint waypoints, then sample at ``period`` and stretch time until within all limits."""
+    # Path parameter proportional to joint-space arc length, so the grid is even along the path.
     seg = np.linalg.norm(np.diff(path_q, axis=0), axis=1)
     if seg.sum() < 1e-12:
         return Trajectory(period, path_q[:1].copy(), np.zeros((1, DOF)), np.zeros((1, DOF)))
@@ -266,7 +295,10 @@ def _time_parameterize(path_q: NDArray[np.float64], model: RobotModel, period: f
     path = toppra.SplineInterpolator(ss, path_q)
     vlim = np.stack([-model.max_velocity, model.max_velocity], axis=1)
     alim = np.stack([-model.max_acceleration, model.max_acceleration], axis=1)
-    grid = np.linspace(0.0, 1.0, max(21, 2 * len(path_q) - 1))
+    # A coarse grid: the time law below smooths TOPP-RA's bang-bang accelerations over one grid
+    # interval, so fewer points mean less jerk (a 5-point grid on a 10 cm line costs ~5 % over
+    # the jerk-free optimum); the overshoot between grid points is removed by the stretch below.
+    grid = np.linspace(0.0, 1.0, max(_MIN_GRID, (len(path_q) - 1) // _SAMPLES_PER_GRID + 1))
     instance = toppra.algorithm.TOPPRA(
         [toppra.constraint.JointVelocityConstraint(vlim), toppra.constraint.JointAccelerationConstraint(alim)],
         path, gridpoints=grid)
@@ -274,27 +306,41 @@ def _time_parameterize(path_q: NDArray[np.float64], model: RobotModel, period: f
     if sd is None or not np.all(np.isfinite(sd)):
         return PlanFailure(PlanStatus.LIMITS, "TOPP-RA found no feasible parameterization of the line")
     sd = np.maximum(sd, 0.0)
-    dt_grid = 2.0 * np.diff(grid) / np.maximum(sd[1:] + sd[:-1], 1e-12)
-    t_grid = np.concatenate(([0.0], np.cumsum(dt_grid)))
-    # Cubic spline in time through the grid configurations, at rest at both ends (TOPP-RA's
-    # ParametrizeSpline): continuous accelerations, so finite differences match qd and qdd.
-    spline = CubicSpline(t_grid, path(grid), bc_type="clamped")
+    t_grid = np.concatenate(([0.0], np.cumsum(2.0 * np.diff(grid) / np.maximum(sd[1:] + sd[:-1], 1e-12))))
+    # Time law s(t): cubic spline through the grid times, at rest at both ends.  q = path(s(t))
+    # stays on the joint path, and q, qd, qdd are one C2 motion (finite differences agree).
+    s_of_t = CubicSpline(t_grid, grid, bc_type="clamped")
     duration = float(t_grid[-1])
     stretch = 1.0
     for _ in range(_MAX_STRETCHES):
         n = max(1, math.ceil(stretch * duration / period - 1e-9))
         stretch = n * period / duration  # whole periods: the last sample is the goal
         t = np.arange(n + 1) * period / stretch
-        q, qd, qdd = spline(t), spline(t, 1) / stretch, spline(t, 2) / stretch**2
+        s = np.clip(s_of_t(t), 0.0, 1.0)
+        sd, sdd = s_of_t(t, 1) / stretch, s_of_t(t, 2) / stretch**2
+        dq_ds = path(s, 1)
+        q, qd, qdd = path(s), dq_ds * sd[:, None], path(s, 2) * sd[:, None] ** 2 + dq_ds * sdd[:, None]
         q[-1], qd[-1] = path_q[-1], 0.0
         traj = Trajectory(period, q, qd, qdd)
         report = check_limits(traj, model)
         if report.position > 1.0 + LIMIT_TOLERANCE:
             return PlanFailure(PlanStatus.LIMITS, f"line leaves the position limits (ratio {report.position:.3f})")
-        if report.within(jerk=False):
+        if report.within():
             return traj
-        stretch *= max(report.velocity, math.sqrt(report.acceleration)) * _STRETCH_MARGIN
+        # velocity scales with 1/stretch, acceleration with 1/stretch^2, jerk with 1/stretch^3
+        stretch *= max(report.velocity, math.sqrt(report.acceleration), report.jerk ** (1 / 3)) * _STRETCH_MARGIN
     return PlanFailure(PlanStatus.LIMITS, f"line still exceeds the limits after {_MAX_STRETCHES} time stretches")
+
+
+def _hand_extent(model: RobotModel) -> tuple[float, float, float, float, float]:
+    """Open hand in the grasp frame (x approach, y closing, z height), fingertips at the TCP's x [m].
+
+    Returns (x_tip, x_finger_base, x_palm_back, half_opening, half_height).
+    """
+    g = model.gripper
+    x_tip = float(g.T_grasp_tcp[0, 3])
+    x_base = x_tip + float(g.finger_base_x(0.0))
+    return x_tip, x_base, x_base - g.palm_thickness_m, 0.5 * g.max_width_m, 0.5 * g.height_m
 
 
 def gripper_box_tcp(model: RobotModel) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -302,13 +348,10 @@ def gripper_box_tcp(model: RobotModel) -> tuple[NDArray[np.float64], NDArray[np.
 
     Box model of the gripper config at full opening with the fingertips at the TCP.
     """
-    g = model.gripper
-    x_tip = 0.0
-    x_back = float(g.finger_base_x(x_tip)) - g.palm_thickness_m
-    half_y = 0.5 * g.max_width_m + g.finger_width_m
-    half_z = 0.5 * g.height_m
-    corners_grasp = np.array([[x, y, z] for x in (x_back, x_tip) for y in (-half_y, half_y) for z in (-half_z, half_z)])
-    corners_tcp = transform_points(invert(g.T_grasp_tcp), corners_grasp)
+    x_tip, _, x_back, half_w, half_z = _hand_extent(model)
+    half_y = half_w + model.gripper.finger_width_m
+    corners_grasp = _box_corners(np.array([x_back, -half_y, -half_z]), np.array([x_tip, half_y, half_z]))
+    corners_tcp = transform_points(invert(model.gripper.T_grasp_tcp), corners_grasp)
     return corners_tcp.min(axis=0), corners_tcp.max(axis=0)
 
 
@@ -348,16 +391,13 @@ def _table_collision(q: NDArray[np.float64], model: RobotModel, name: str) -> Pl
 def _sweep_collision(points_base: NDArray[np.float64], T_base_tcp: NDArray[np.float64], model: RobotModel,
                      offset_m: float) -> PlanFailure | None:
     """Scene points inside the fingers or palm swept along the approach from the pre-grasp to the grasp."""
-    g = model.gripper
-    p = transform_points(invert(T_base_tcp), points_base)  # TCP frame: z = approach, y = closing
-    finger_len = -float(g.finger_base_x(0.0))
-    half_w = 0.5 * g.max_width_m
-    in_height = np.abs(p[:, 0]) < 0.5 * g.height_m
-    z = p[:, 2]
-    fingers = in_height & (z < 0.0) & (z > -finger_len - offset_m) & (np.abs(p[:, 1]) > half_w) & (
-        np.abs(p[:, 1]) < half_w + g.finger_width_m)
-    palm = in_height & (z < -finger_len) & (z > -finger_len - g.palm_thickness_m - offset_m) & (
-        np.abs(p[:, 1]) < half_w + g.finger_width_m)
+    x_tip, x_base, x_back, half_w, half_z = _hand_extent(model)
+    outer = half_w + model.gripper.finger_width_m
+    p = transform_points(invert(T_base_tcp @ invert(model.gripper.T_grasp_tcp)), points_base)  # grasp frame
+    x, y = p[:, 0], np.abs(p[:, 1])
+    inside = (np.abs(p[:, 2]) < half_z) & (y < outer)
+    fingers = inside & (y > half_w) & (x > x_base - offset_m) & (x < x_tip)
+    palm = inside & (x > x_back - offset_m) & (x < x_base)
     hits = int(np.count_nonzero(fingers | palm))
     if hits == 0:
         return None
@@ -370,7 +410,7 @@ class GraspPlan:
 
     Execution order: ``pregrasp`` (joint move), ``approach`` (TCP line along the approach),
     close the gripper, ``lift`` (TCP line straight up, +z base), ``place`` (joint move to the drop
-    configuration).  Joint moves are jerk-limited (ruckig); lines are not (TOPP-RA).
+    configuration).  Every sample of every trajectory is within all the model's limits.
 
     Attributes:
         pregrasp, approach, lift, place: the trajectories, each starting where the previous ends.
@@ -388,8 +428,6 @@ class GraspPlan:
     q_lift: NDArray[np.float64]
     q_drop: NDArray[np.float64]
     T_base_tcp: NDArray[np.float64]
-
-    JERK_LIMITED = ("pregrasp", "place")
 
     @property
     def status(self) -> PlanStatus:
