@@ -34,14 +34,17 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from estimator import analysis
+from estimator.analysis import AnalysisConfig, AnalysisScene, graspnet_collision, min_friction, table_grid_points
 from estimator.config import ConfigError, check, load_yaml
 from estimator.data.layout import GRASPNET_SPLITS, split_scenes
 from estimator.data.reader import DatasetFileError, GraspNetReader
 from estimator.geometry import invert, transform_points
 from estimator.grasp import GRASPNET_ROW, GraspSet
+from estimator.gripper import GripperConfig, load_gripper
 
 __all__ = [
+    "GRASPNET_ANALYSIS",
+    "GRASPNET_GRIPPER_PATH",
     "EvalConfig",
     "FrameResult",
     "ModelBank",
@@ -51,10 +54,13 @@ __all__ = [
     "evaluate_scenes",
     "frame_precision",
     "main",
-    "table_points",
 ]
 
 FRICTIONS = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
+GRASPNET_GRIPPER_PATH = Path(__file__).resolve().parents[1] / "configs" / "gripper" / "graspnet_eval.yaml"
+# One contact ray per finger on the fingertip line (x = depth): Dex-Net's line of action, which
+# graspnetAPI's close_fingers marches along; the grasp labels use the same contact model.
+GRASPNET_ANALYSIS = AnalysisConfig(finger_rays_x=1, finger_rays_z=1)
 
 
 @dataclass(frozen=True)
@@ -145,28 +151,20 @@ def frame_precision(mu_sorted: NDArray, top_k: int, frictions: Sequence[float]) 
     return counts / np.arange(1, top_k + 1)[:, None]
 
 
-def table_points(cfg: EvalConfig) -> NDArray[np.float64]:
-    """graspnetAPI's table grid in the table frame: x, y in [-0.5, 0.5], z in [-0.05, 0]."""
-    lx, ly, lz = cfg.table_size_m
-    axes = [np.linspace(0.0, n, int(n / cfg.table_grid_m)) for n in (lx, ly, lz)]
-    x, y, z = np.meshgrid(*axes, indexing="xy")
-    pts = np.stack([x, y, z], axis=-1).reshape(-1, 3)
-    return pts + np.array([-lx / 2, -ly / 2, -lz])
-
-
 def dump_path(dump_dir: Path, scene: int, camera: str, ann: int) -> Path:
     """graspnetAPI's dump file of one frame."""
     return Path(dump_dir) / f"scene_{scene:04d}" / camera / f"{ann:04d}.npy"
 
 
 class ModelBank:
-    """Per-object evaluation models, loaded once: voxel-downsampled points and the mesh."""
+    """Per-object evaluation models, loaded once: voxel-downsampled points and the mesh scene."""
 
     def __init__(self, reader: GraspNetReader, voxel_m: float) -> None:
         self.reader = reader
         self.voxel_m = voxel_m
+        self.gripper: GripperConfig = load_gripper(str(GRASPNET_GRIPPER_PATH))
         self._points: dict[int, NDArray[np.float64]] = {}
-        self._meshes: dict[int, object] = {}
+        self._meshes: dict[int, AnalysisScene] = {}
 
     def points(self, obj: int) -> NDArray[np.float64]:
         if obj not in self._points:
@@ -176,9 +174,10 @@ class ModelBank:
             self._points[obj] = np.asarray(cloud.voxel_down_sample(self.voxel_m).points)
         return self._points[obj]
 
-    def mesh(self, obj: int) -> object:
+    def mesh(self, obj: int) -> AnalysisScene:
+        """The object's mesh (object frame) prepared for contact search."""
         if obj not in self._meshes:
-            self._meshes[obj] = self.reader.model_mesh(obj)
+            self._meshes[obj] = AnalysisScene.single(self.reader.model_mesh(obj), obj)
         return self._meshes[obj]
 
 
@@ -217,7 +216,8 @@ def evaluate_frame(
     scene_points = np.concatenate(posed)
     _, nearest = cKDTree(scene_points).query(g.translation, k=1)
     selected = _top_grasps(g, owner_of_point[nearest], n_obj, cfg)
-    table = transform_points(invert(T_table_camera), table_points(cfg))
+    table = transform_points(invert(T_table_camera), table_grid_points(cfg.table_size_m[:2], cfg.table_size_m[2],
+                                                                        cfg.table_grid_m))
     collision_points = np.concatenate([scene_points, table])
     scores, mus = [], []
     n_collision = n_empty = 0
@@ -227,15 +227,20 @@ def evaluate_frame(
         lo = posed[i].min(axis=0) - cfg.crop_margin_m
         hi = posed[i].max(axis=0) + cfg.crop_margin_m
         crop = collision_points[np.all((collision_points > lo) & (collision_points < hi), axis=1)]
-        collides, empty = analysis.graspnet_eval_collision(
-            crop, sel.rotation, sel.translation, sel.width, sel.depth, min_inner_points=cfg.empty_min_points
-        )
+        # a zero opening (after clipping) has no closing region: empty, as in graspnetAPI
+        collides = np.zeros(len(sel), dtype=bool)
+        empty = sel.width <= 0
+        open_ = np.nonzero(~empty)[0]
+        if len(open_):
+            collides[open_], empty[open_] = graspnet_collision(
+                crop, sel.rotation[open_], sel.translation[open_], sel.width[open_], sel.depth[open_],
+                models.gripper, empty_thresh=cfg.empty_min_points)
         n_collision += int(collides.sum())
         n_empty += int(empty.sum())
         mu = np.full(len(sel), -1.0)
         ok = ~(collides | empty)
         if ok.any():
-            mu[ok] = _friction_on_grid(models.mesh(int(object_ids[i])), poses[i], sel[np.nonzero(ok)[0]], cfg)
+            mu[ok] = _friction_on_grid(models, int(object_ids[i]), poses[i], sel[np.nonzero(ok)[0]], cfg)
         scores.append(sel.score)
         mus.append(mu)
     score = np.concatenate(scores) if scores else np.zeros(0)
@@ -245,26 +250,23 @@ def evaluate_frame(
                        n_collision, n_empty)
 
 
-def _friction_on_grid(mesh: object, T_camera_object: NDArray, g: GraspSet, cfg: EvalConfig) -> NDArray[np.float64]:
+def _friction_on_grid(
+    models: ModelBank, obj: int, T_camera_object: NDArray, g: GraspSet, cfg: EvalConfig
+) -> NDArray[np.float64]:
     """Smallest mu of ``cfg.frictions`` with force closure, -1 if none.
 
-    As graspnetAPI, the contacts are searched from the finger-tip centre t + R [depth, 0, 0]
-    along the closing axis R[:, 1], in the object frame.  The shared analysis finds the smallest
-    mu on its 0.1 grid; closure is monotone in mu, so the answer on the coarser evaluation grid
-    is the smallest grid value >= that mu.
+    As graspnetAPI, the contacts are searched on the object mesh from the finger-tip centre
+    t + R [depth, 0, 0] along the closing axis R[:, 1] (object frame).  The shared analysis gives
+    the smallest mu on its 0.1 grid; closure is monotone in mu, so the answer on the evaluation
+    grid is the smallest grid value >= that mu.
     """
     T_obj_cam = invert(T_camera_object)
-    centre = g.translation + g.rotation[:, :, 0] * g.depth[:, None]
     R_obj = np.einsum("ij,njk->nik", T_obj_cam[:3, :3], g.rotation)
-    t_obj = transform_points(T_obj_cam, centre)
-    mu = analysis.min_friction(mesh, R_obj, t_obj, g.width)
+    t_obj = transform_points(T_obj_cam, g.translation)
+    mu = min_friction(models.mesh(obj), R_obj, t_obj, g.width, g.depth, models.gripper, GRASPNET_ANALYSIS)
     grid = np.asarray(cfg.frictions)
-    out = np.full(len(g), -1.0)
-    for n, m in enumerate(mu):
-        if m > 0:
-            above = grid[grid >= m - 1e-9]
-            out[n] = above.min() if len(above) else -1.0
-    return out
+    idx = np.searchsorted(grid, mu - 1e-9, side="left")
+    return np.where((mu > 0) & (idx < len(grid)), grid[np.minimum(idx, len(grid) - 1)], -1.0)
 
 
 def _load_dump(path: Path) -> GraspSet:
