@@ -10,7 +10,7 @@ joint move it divides the duration by the slowest joint's own analytic minimum t
 velocity/acceleration/jerk limits, and checks every sample of every trajectory against all limits.
 For a machine-independent figure, plan times are also given relative to a reference measured in
 the same run: TOPP-RA on the robot-stack.md 6.2 test path (6 DoF, 20 random-walk waypoints,
-automatic grid, sampled at 8 ms).  Results go to the "planning" section of RESULTS.md.
+automatic grid, sampled at 8 ms), interleaved with the plans.  Results go to the "planning" section of RESULTS.md.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ CONFIG = Path(__file__).resolve().parents[1] / "configs" / "robot" / "cr5.yaml"
 PERIODS_S = (0.008, 0.030)
 GOAL_PLAN_MS = 20.0
 GOAL_RATIO = 1.05
+REFERENCE_EVERY = 5
 
 
 def random_grasps(n: int, rng: np.random.Generator) -> list[np.ndarray]:
@@ -52,23 +53,19 @@ def random_grasps(n: int, rng: np.random.Generator) -> list[np.ndarray]:
     return grasps
 
 
-def toppra_reference_ms(rng: np.random.Generator, runs: int = 10) -> float:
-    """Median time [ms] of TOPP-RA on the robot-stack.md 6.2 path (vmax 90 deg/s, amax 5 rad/s^2)."""
-    way = np.cumsum(rng.normal(0.0, 0.2, (20, 6)), axis=0)
+def toppra_reference_ms(way: np.ndarray) -> float:
+    """Time [ms] of TOPP-RA on a robot-stack.md 6.2 path (20 waypoints, vmax 90 deg/s, amax 5 rad/s^2)."""
     vlim = np.tile([-np.pi / 2, np.pi / 2], (6, 1))
     alim = np.tile([-5.0, 5.0], (6, 1))
-    times = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        path = toppra.SplineInterpolator(np.linspace(0, 1, 20), way)
-        instance = toppra.algorithm.TOPPRA(
-            [toppra.constraint.JointVelocityConstraint(vlim), toppra.constraint.JointAccelerationConstraint(alim)],
-            path, parametrizer="ParametrizeConstAccel")
-        jt = instance.compute_trajectory(0.0, 0.0)
-        ts = np.arange(0.0, jt.duration, 0.008)
-        jt(ts), jt(ts, 1), jt(ts, 2)
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
+    t0 = time.perf_counter()
+    path = toppra.SplineInterpolator(np.linspace(0, 1, len(way)), way)
+    instance = toppra.algorithm.TOPPRA(
+        [toppra.constraint.JointVelocityConstraint(vlim), toppra.constraint.JointAccelerationConstraint(alim)],
+        path, parametrizer="ParametrizeConstAccel")
+    jt = instance.compute_trajectory(0.0, 0.0)
+    ts = np.arange(0.0, jt.duration, 0.008)
+    jt(ts), jt(ts, 1), jt(ts, 2)
+    return 1e3 * (time.perf_counter() - t0)
 
 
 def main() -> None:
@@ -95,10 +92,13 @@ def main() -> None:
              f"- IK of the grasp TCP from home: median {statistics.median(ik_ms):.3f} ms, "
              f"solved {ik_ok}/{args.grasps}"]
     print(lines[-1])
-    ref_ms = toppra_reference_ms(np.random.default_rng(args.seed))
+    way = np.cumsum(np.random.default_rng(args.seed).normal(0.0, 0.2, (20, 6)), axis=0)
+    all_ref_ms = []
     for period in PERIODS_S:
-        plan_ms, ratios, worst, line_s, total_s, failures = [], [], [0.0] * 4, [], [], []
-        for T in grasps:
+        plan_ms, ref_ms, ratios, worst, line_s, total_s, failures = [], [], [], [0.0] * 4, [], [], []
+        for i, T in enumerate(grasps):
+            if i % REFERENCE_EVERY == 0:  # interleaved, so both see the same machine load
+                ref_ms.append(toppra_reference_ms(way))
             t0 = time.perf_counter()
             plan = plan_grasp(model, model.home_q, T, drop_q=drop_q, period_s=period)
             plan_ms.append(1e3 * (time.perf_counter() - t0))
@@ -115,10 +115,12 @@ def main() -> None:
                 r = check_limits(traj, model)
                 worst = [max(w, v) for w, v in zip(worst, (r.position, r.velocity, r.acceleration, r.jerk))]
         median_ms = statistics.median(plan_ms)
+        all_ref_ms += ref_ms
         lines += [
             f"- period {period * 1e3:.0f} ms: plan_grasp median {median_ms:.2f} ms (max {max(plan_ms):.2f} ms; "
             f"goal <= {GOAL_PLAN_MS:.0f} ms: {'met' if median_ms <= GOAL_PLAN_MS else 'NOT met'}), "
-            f"= {median_ms / ref_ms:.2f} x the TOPP-RA reference; planned {len(total_s)}/{args.grasps}"
+            f"= {median_ms / statistics.median(ref_ms):.2f} x the TOPP-RA reference; "
+            f"planned {len(total_s)}/{args.grasps}"
             + (f" (failures: {', '.join(sorted(set(failures)))})" if failures else ""),
             f"  - joint moves, duration / slowest joint's minimum time: median {statistics.median(ratios):.4f}, "
             f"max {max(ratios):.4f} over {len(ratios)} moves (goal <= {GOAL_RATIO}: "
@@ -129,8 +131,8 @@ def main() -> None:
             f"{worst[1]:.4f}, acceleration {worst[2]:.4f}, jerk {worst[3]:.4f} (<= 1 + 1e-6 counts as within)",
         ]
         print("\n".join(lines[-4:]))
-    lines.append(f"- reference: TOPP-RA on the robot-stack.md 6.2 path (20 waypoints, auto grid, sampled at 8 ms) "
-                 f"median {ref_ms:.2f} ms")
+    lines.append(f"- reference: TOPP-RA on the robot-stack.md 6.2 path (20 random-walk waypoints, auto grid, sampled "
+                 f"at 8 ms), run after every {REFERENCE_EVERY}th plan: median {statistics.median(all_ref_ms):.2f} ms")
     print(lines[-1])
     write_section("planning", lines)
 

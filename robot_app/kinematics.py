@@ -38,6 +38,8 @@ FLANGE_LINK = "Link6"
 _TWO_PI = 2.0 * math.pi
 # IK gives up on a seed when the error has not dropped by 10 % in this many iterations.
 _STALL_ITERATIONS = 20
+# Damped least squares: J^T (J J^T + damping) ^-1 e; tiny, it only guards exact singularities.
+_DAMPING = 1e-6 * np.eye(DOF)
 
 
 def _check_vec(values: Sequence[float], key: str, low: float, high: float, unit: str) -> None:
@@ -328,15 +330,16 @@ class RobotModel:
             raise ValueError(f"T_base_target must be a finite (4, 4) transform, got shape {T_target.shape}")
         fid = self._frame_id(frame)
         q_seed = np.clip(self._q(q_seed), self.lower_limits, self.upper_limits)
-        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        rng = None  # made on the first retry: most solves succeed from the seed
         p_des, R_des = T_target[:3, 3], T_target[:3, :3]
         lo, hi = self.lower_limits, self.upper_limits
         model, data = self.pin_model, self.pin_data
         lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        damping = 1e-6 * np.eye(DOF)
         best = (math.inf, q_seed, math.inf, math.inf)
         total = 0
         for attempt in range(num_attempts):
+            if attempt == 1:
+                rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
             if attempt == 0:
                 q = q_seed.copy()
             elif attempt % 2:
@@ -360,7 +363,7 @@ class RobotModel:
                     attempt_best, last_gain = cost, it
                 elif it - last_gain >= _STALL_ITERATIONS:  # stuck (unreachable, or at a limit): next seed
                     break
-                dq = J.T @ np.linalg.solve(J @ J.T + damping, np.concatenate((dp, dw)))
+                dq = J.T @ np.linalg.solve(J @ J.T + _DAMPING, np.concatenate((dp, dw)))
                 step = np.max(np.abs(dq))
                 if step > 0.5:  # far from the goal or near a singularity: keep the linearization valid
                     dq *= 0.5 / step

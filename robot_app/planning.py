@@ -18,6 +18,7 @@ Example:
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from dataclasses import dataclass
 
@@ -284,6 +285,14 @@ def plan_cartesian_line(
     return _time_parameterize(path_q, model, period)
 
 
+@functools.lru_cache(maxsize=8)
+def _toppra_constraints(vmax: tuple[float, ...], amax: tuple[float, ...]) -> list:
+    """Joint velocity/acceleration constraints, built once per limit set (their checks format arrays, slowly)."""
+    v, a = np.array(vmax), np.array(amax)
+    return [toppra.constraint.JointVelocityConstraint(np.stack([-v, v], axis=1)),
+            toppra.constraint.JointAccelerationConstraint(np.stack([-a, a], axis=1))]
+
+
 def _time_parameterize(path_q: NDArray[np.float64], model: RobotModel, period: float) -> Trajectory | PlanFailure:
     """TOPP-RA over the joint waypoints, then sample at ``period`` and stretch time until within all limits."""
     # Path parameter proportional to joint-space arc length, so the grid is even along the path.
@@ -293,15 +302,12 @@ def _time_parameterize(path_q: NDArray[np.float64], model: RobotModel, period: f
     ss = np.concatenate(([0.0], np.cumsum(np.maximum(seg, 1e-9))))
     ss /= ss[-1]
     path = toppra.SplineInterpolator(ss, path_q)
-    vlim = np.stack([-model.max_velocity, model.max_velocity], axis=1)
-    alim = np.stack([-model.max_acceleration, model.max_acceleration], axis=1)
     # A coarse grid: the time law below smooths TOPP-RA's bang-bang accelerations over one grid
     # interval, so fewer points mean less jerk (a 5-point grid on a 10 cm line costs ~5 % over
     # the jerk-free optimum); the overshoot between grid points is removed by the stretch below.
     grid = np.linspace(0.0, 1.0, max(_MIN_GRID, (len(path_q) - 1) // _SAMPLES_PER_GRID + 1))
     instance = toppra.algorithm.TOPPRA(
-        [toppra.constraint.JointVelocityConstraint(vlim), toppra.constraint.JointAccelerationConstraint(alim)],
-        path, gridpoints=grid)
+        _toppra_constraints(tuple(model.max_velocity), tuple(model.max_acceleration)), path, gridpoints=grid)
     _, sd, _ = instance.compute_parameterization(0.0, 0.0)
     if sd is None or not np.all(np.isfinite(sd)):
         return PlanFailure(PlanStatus.LIMITS, "TOPP-RA found no feasible parameterization of the line")
