@@ -177,6 +177,8 @@ class RobotModel:
         home_q: (6,) home configuration [rad].
         table_z_m, table_clearance_m, controller_period_s: from the config.
         link_names: URDF links in chain order (base_link first).
+
+    Single-configuration calls share one Pinocchio data object: use one model per thread.
     """
 
     def __init__(self, config: RobotConfig, base_dir: str | Path = ".", *, source: str | None = None) -> None:
@@ -189,7 +191,10 @@ class RobotModel:
         self.pin_model = pin.buildModelFromUrdf(str(urdf))
         if self.pin_model.nq != DOF or any(j.shortname() != "JointModelRZ" for j in self.pin_model.joints[1:]):
             raise ConfigError("expected a chain of 6 revolute joints about their z axes", source=source, key="urdf")
-        self.gripper: GripperConfig = load_gripper(str(base_dir / config.gripper))
+        gripper = base_dir / config.gripper
+        if not gripper.is_file():
+            raise ConfigError(f"gripper config not found: {gripper}", source=source, key="gripper")
+        self.gripper: GripperConfig = load_gripper(str(gripper))
 
         self.lower_limits = np.array(self.pin_model.lowerPositionLimit, dtype=np.float64)
         self.upper_limits = np.array(self.pin_model.upperPositionLimit, dtype=np.float64)

@@ -79,10 +79,6 @@ def test_tool_frames_hang_off_the_flange(model):
                                atol=1e-12)
     np.testing.assert_allclose(T_tcp[:3, :3], T_flange[:3, :3], atol=1e-12)
     np.testing.assert_allclose(model.fk(q, "camera"), T_flange @ model.T_flange_camera, atol=1e-12)
-    # the nominal camera looks along the flange z and sits a few cm off its axis
-    assert not model.camera_from_hand_eye
-    np.testing.assert_allclose(model.T_flange_camera[:3, 2], [0.0, 0.0, 1.0], atol=1e-12)
-    assert 0.02 < np.linalg.norm(model.T_flange_camera[:2, 3]) < 0.15
 
 
 def test_unknown_frame_is_a_clear_error(model):
@@ -201,6 +197,7 @@ def write_config(tmp_path: Path, **changes) -> Path:
         ({"home_q_rad": [0.0, 0.0, 3.0, 0.0, 0.0, 0.0]}, "home_q_rad[2]"),
         ({"min_position_rad": [-7.0, -3, -2, -3, -3, -3]}, "min_position_rad[0]"),
         ({"urdf": "missing.urdf"}, "urdf"),
+        ({"gripper": "missing.yaml"}, "gripper"),
     ],
 )
 def test_config_errors_name_file_and_key(tmp_path, changes, key):
@@ -227,6 +224,9 @@ def test_missing_hand_eye_file_keeps_nominal_mount(tmp_path):
     assert not model.camera_from_hand_eye
     nominal = yaml.safe_load(CONFIG.read_text())["camera_mount"]["translation_m"]
     np.testing.assert_allclose(model.T_flange_camera[:3, 3], nominal)
+    # the nominal camera looks along the flange z and sits a few cm off its axis
+    np.testing.assert_allclose(model.T_flange_camera[:3, 2], [0.0, 0.0, 1.0], atol=1e-12)
+    assert 0.02 < np.linalg.norm(model.T_flange_camera[:2, 3]) < 0.15
 
 
 @pytest.mark.parametrize("value", [np.eye(3).tolist(), (2 * np.eye(4)).tolist(), "identity"])
