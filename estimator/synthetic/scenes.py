@@ -9,10 +9,13 @@ workspace is an axis-aligned rectangle on the table (default 0.3 m x 0.3 m centr
 * pile (VGN's pile scenes, without physics): each object takes a random stable pose (drawn by its
   probability) and random yaw above a random point of the central ``pile_spread`` part of the
   workspace and is lowered along -z until its first contact with the table or an object already
-  placed (vertical ray casting both ways), stopping ``gap_m`` short.
+  placed (vertical ray casting both ways), stopping ``gap_m`` short; of ``pile_candidates`` such
+  drops the lowest is kept, so objects cover the table first and pile up when crowded (a cheap
+  stand-in for VGN's physics settling; there is no balance check).
 
-Either way a placement is accepted only if no surface point of the new object is inside or
-within ``gap_m`` of another object (and vice versa), so objects never interpenetrate.  An object
+Either way a placement is accepted only if no surface sample (4 mm spacing plus the vertices) of
+the new object is inside another object or, for packed scenes, within ``clearance_m`` of another
+object's samples, and no sample of the others is inside the new one: objects never interpenetrate.  An object
 that cannot be placed in ``attempts_per_object`` tries is skipped and the next one of the pool is
 drawn, so a scene can end with fewer objects than asked (as in VGN; the shortfall is logged).
 
@@ -32,6 +35,7 @@ import numpy as np
 import open3d as o3d
 import trimesh
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
 from estimator.config import check, load_config
 from estimator.geometry import rot_z
@@ -57,6 +61,7 @@ class SceneConfig:
         workspace_center_m: workspace centre (x, y) in the table frame [m].
         clearance_m: packed: minimum gap between objects [m].
         pile_spread: pile: drop points are drawn in this central fraction of the workspace.
+        pile_candidates: pile: drops tried per attempt; the lowest resting one is kept.
         gap_m: placed objects float this far above their support [m] (avoids touching faces that
             round-off could turn into overlaps).
         attempts_per_object: placement tries before an object is skipped.
@@ -69,7 +74,8 @@ class SceneConfig:
     workspace_size_m: tuple[float, float] = (0.3, 0.3)
     workspace_center_m: tuple[float, float] = (0.0, 0.0)
     clearance_m: float = 0.005
-    pile_spread: float = 0.5
+    pile_spread: float = 0.6
+    pile_candidates: int = 6
     gap_m: float = 0.0005
     attempts_per_object: int = 20
 
@@ -80,6 +86,7 @@ class SceneConfig:
         check(min(self.workspace_size_m) > 0, "workspace_size_m", f"must be > 0, got {self.workspace_size_m}")
         check(self.clearance_m >= 0, "clearance_m", f"must be >= 0, got {self.clearance_m}")
         check(0 < self.pile_spread <= 1, "pile_spread", f"must be in (0, 1], got {self.pile_spread}")
+        check(self.pile_candidates >= 1, "pile_candidates", f"must be >= 1, got {self.pile_candidates}")
         check(self.gap_m >= 0, "gap_m", f"must be >= 0, got {self.gap_m}")
         check(self.attempts_per_object >= 1, "attempts_per_object", f"must be >= 1, got {self.attempts_per_object}")
 
@@ -158,17 +165,37 @@ class Scene:
 
 
 class _Placed:
-    """Meshes placed so far: a ray-casting scene plus their surface samples."""
+    """Meshes placed so far: a ray-casting scene, their surface samples and bounding boxes."""
 
     def __init__(self) -> None:
         self.scene = o3d.t.geometry.RaycastingScene()
         self.points = np.zeros((0, 3))
-        self.count = 0
+        self.boxes: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
 
     def add(self, verts: NDArray[np.float64], faces: NDArray[np.int64], surface: NDArray[np.float64]) -> None:
         self.scene.add_triangles(o3d.core.Tensor(verts.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
         self.points = np.vstack([self.points, surface])
-        self.count += 1
+        self.boxes.append((verts.min(axis=0), verts.max(axis=0)))
+
+    @property
+    def top_z(self) -> float:
+        return max((hi[2] for _, hi in self.boxes), default=0.0)
+
+    def clear_of(self, verts: NDArray[np.float64], faces: NDArray[np.int64], surface: NDArray[np.float64],
+                 min_gap: float) -> bool:
+        """No surface sample of the new mesh inside a placed mesh or within ``min_gap`` of a placed
+        sample, and no placed sample inside the new mesh."""
+        lo, hi = verts.min(axis=0) - min_gap, verts.max(axis=0) + min_gap
+        if not any(np.all(lo <= bhi) and np.all(blo <= hi) for blo, bhi in self.boxes):
+            return True  # bounding boxes apart: nothing to test
+        near = self.points[np.all((self.points >= lo) & (self.points <= hi), axis=1)]
+        if min_gap > 0 and len(near):
+            dist, _ = cKDTree(near).query(surface, distance_upper_bound=min_gap)
+            if np.isfinite(dist).any():
+                return False
+        if _occupied(self.scene, surface).any():
+            return False
+        return not (len(near) and _occupied(_mesh_scene(verts, faces), near).any())
 
 
 def _mesh_scene(verts: NDArray[np.float64], faces: NDArray[np.int64]) -> o3d.t.geometry.RaycastingScene:
@@ -177,8 +204,9 @@ def _mesh_scene(verts: NDArray[np.float64], faces: NDArray[np.int64]) -> o3d.t.g
     return scene
 
 
-def _signed_distance(scene: o3d.t.geometry.RaycastingScene, points: NDArray[np.float64]) -> NDArray[np.float64]:
-    return scene.compute_signed_distance(o3d.core.Tensor(points.astype(np.float32)), nsamples=3).numpy()
+def _occupied(scene: o3d.t.geometry.RaycastingScene, points: NDArray[np.float64]) -> NDArray[np.bool_]:
+    # Ray-parity occupancy (majority of 3 rays); much faster than Open3D's distance queries.
+    return scene.compute_occupancy(o3d.core.Tensor(points.astype(np.float32)), nsamples=3).numpy() > 0
 
 
 def _vertical_gap(scene: o3d.t.geometry.RaycastingScene, points: NDArray[np.float64], up: bool) -> float:
@@ -190,16 +218,6 @@ def _vertical_gap(scene: o3d.t.geometry.RaycastingScene, points: NDArray[np.floa
     return float(t.min()) if len(t) else np.inf
 
 
-def _clear_of(placed: _Placed, verts: NDArray[np.float64], faces: NDArray[np.int64],
-              surface: NDArray[np.float64], min_gap: float) -> bool:
-    """No surface point of the new mesh within ``min_gap`` of (or inside) the placed ones, and vice versa."""
-    if placed.count == 0:
-        return True
-    if _signed_distance(placed.scene, surface).min() < min_gap:
-        return False
-    return bool(_signed_distance(_mesh_scene(verts, faces), placed.points).min() >= min_gap)
-
-
 def _surface(model: ObjectModel, rng: np.random.Generator) -> NDArray[np.float64]:
     mesh = model.simplified
     count = int(np.ceil(mesh.area / _SURFACE_SPACING_M**2))
@@ -208,53 +226,70 @@ def _surface(model: ObjectModel, rng: np.random.Generator) -> NDArray[np.float64
 
 
 def _upright_index(model: ObjectModel) -> int:
-    # The stable pose whose rotation is nearest the shipped orientation.
-    traces = np.trace(model.stable_poses[:, :3, :3], axis1=1, axis2=2)
-    return int(np.argmax(traces))
+    # The stable pose that keeps the object's z axis closest to the table's z (yaw is free).
+    return int(np.argmax(model.stable_poses[:, 2, 2]))
 
 
 def _transform(T: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
     return p @ T[:3, :3].T + T[:3, 3]
 
 
-def _try_place(
-    model: ObjectModel, surface_obj: NDArray[np.float64], placed: _Placed, config: SceneConfig,
-    rng: np.random.Generator,
-) -> NDArray[np.float64] | None:
-    """One placement attempt -> ``T_table_object`` or None."""
-    if config.layout == "packed":
-        T_rest = model.stable_poses[_upright_index(model)]
-    else:
-        T_rest = model.stable_poses[rng.choice(len(model.stable_poses), p=model.stable_probabilities)]
+def _packed_candidate(model: ObjectModel, config: SceneConfig, rng: np.random.Generator) -> NDArray[np.float64]:
+    """Upright, random yaw, footprint inside the workspace, resting on the table."""
     T = np.eye(4)
-    T[:3, :3] = rot_z(rng.uniform(-np.pi, np.pi)) @ T_rest[:3, :3]
+    T[:3, :3] = rot_z(rng.uniform(-np.pi, np.pi)) @ model.stable_poses[_upright_index(model)][:3, :3]
     verts = _transform(T, model.simplified.vertices)
     lo, hi = verts.min(axis=0), verts.max(axis=0)
-    centre = np.asarray(config.workspace_center_m)
     half = 0.5 * np.asarray(config.workspace_size_m)
-    if config.layout == "packed":
-        # Footprint inside the workspace: its AABB centre ranges over the shrunk rectangle.
-        slack = np.maximum(half - 0.5 * (hi - lo)[:2], 0.0)
-        xy = centre + rng.uniform(-slack, slack) - 0.5 * (lo + hi)[:2]
-        T[:3, 3] = (xy[0], xy[1], config.gap_m - lo[2])
-    else:
-        xy = centre + rng.uniform(-1.0, 1.0, 2) * half * config.pile_spread
-        top = max(float(placed.points[:, 2].max()) if placed.count else 0.0, 0.0)
-        T[:3, 3] = (xy[0], xy[1], top + 0.05 - lo[2])  # start 5 cm above everything
-        surface = _transform(T, surface_obj)
-        drop = float(surface[:, 2].min())  # down to the table plane z = 0
-        if placed.count:
-            drop = min(drop, _vertical_gap(placed.scene, surface, up=False))
-            verts_high = _transform(T, model.simplified.vertices)
-            own = _mesh_scene(verts_high, model.simplified.faces)
-            drop = min(drop, _vertical_gap(own, placed.points, up=True))
-        T[2, 3] -= drop - config.gap_m
-    surface = _transform(T, surface_obj)
-    min_gap = config.clearance_m if config.layout == "packed" else 0.0
-    if not _clear_of(placed, _transform(T, model.simplified.vertices), model.simplified.faces, surface, min_gap):
-        return None
-    placed.add(_transform(T, model.simplified.vertices), model.simplified.faces, surface)
+    slack = np.maximum(half - 0.5 * (hi - lo)[:2], 0.0)  # range of the footprint centre
+    xy = np.asarray(config.workspace_center_m) + rng.uniform(-slack, slack) - 0.5 * (lo + hi)[:2]
+    T[:3, 3] = (xy[0], xy[1], config.gap_m - lo[2])
     return T
+
+
+def _pile_candidate(model: ObjectModel, surface_obj: NDArray[np.float64], placed: _Placed, config: SceneConfig,
+                    rng: np.random.Generator) -> NDArray[np.float64]:
+    """Random stable pose and yaw over the central workspace, lowered to its first contact."""
+    T = np.eye(4)
+    T_rest = model.stable_poses[rng.choice(len(model.stable_poses), p=model.stable_probabilities)]
+    T[:3, :3] = rot_z(rng.uniform(-np.pi, np.pi)) @ T_rest[:3, :3]
+    lo = _transform(T, model.simplified.vertices).min(axis=0)
+    half = 0.5 * np.asarray(config.workspace_size_m) * config.pile_spread
+    xy = np.asarray(config.workspace_center_m) + rng.uniform(-half, half)
+    T[:3, 3] = (xy[0], xy[1], placed.top_z + 0.05 - lo[2])  # start 5 cm above everything
+    surface = _transform(T, surface_obj)
+    drop = float(surface[:, 2].min())  # down to the table plane z = 0
+    if placed.boxes:
+        drop = min(drop, _vertical_gap(placed.scene, surface, up=False))
+        own = _mesh_scene(_transform(T, model.simplified.vertices), model.simplified.faces)
+        drop = min(drop, _vertical_gap(own, placed.points, up=True))
+    T[2, 3] -= drop - config.gap_m
+    return T
+
+
+def _place(
+    model: ObjectModel, placed: _Placed, config: SceneConfig, rng: np.random.Generator
+) -> NDArray[np.float64] | None:
+    """Place one object (module docstring) -> ``T_table_object``, or None after all attempts fail."""
+    surface_obj = _surface(model, rng)
+    faces = model.simplified.faces
+    for _ in range(config.attempts_per_object):
+        if config.layout == "packed":
+            candidates = [_packed_candidate(model, config, rng)]
+            min_gap = config.clearance_m
+        else:
+            # The lowest of several drops: objects fill the table first and pile up when crowded.
+            candidates = [_pile_candidate(model, surface_obj, placed, config, rng)
+                          for _ in range(config.pile_candidates)]
+            candidates.sort(key=lambda T: T[2, 3])
+            min_gap = 0.0
+        for T in candidates:
+            verts = _transform(T, model.simplified.vertices)
+            surface = _transform(T, surface_obj)
+            if placed.clear_of(verts, faces, surface, min_gap):
+                placed.add(verts, faces, surface)
+                return T
+    return None
 
 
 def generate_scene(
@@ -297,14 +332,10 @@ def generate_scene(
     for object_id in rng.permutation(pool):
         if len(ids) == wanted:
             break
-        model = library.get(int(object_id))
-        surface = _surface(model, rng)
-        for _ in range(config.attempts_per_object):
-            T = _try_place(model, surface, placed, config, rng)
-            if T is not None:
-                ids.append(int(object_id))
-                poses.append(T)
-                break
+        T = _place(library.get(int(object_id)), placed, config, rng)
+        if T is not None:
+            ids.append(int(object_id))
+            poses.append(T)
     if len(ids) < wanted:
         log.info("scene seed %d (%s): placed %d of %d objects", seed, config.layout, len(ids), wanted)
     return Scene(seed, config.layout, np.array(ids, dtype=np.int64), np.array(poses).reshape(len(ids), 4, 4))
