@@ -144,7 +144,7 @@ class _ScriptedPeer:
 def test_channel_handles_two_replies_in_one_recv():
     # The peer answers the first request with both replies in one write; the second request
     # must be served from the buffered bytes.
-    peer = _ScriptedPeer([b"0,{},EnableRobot();0,{3},RobotMode();", b""])
+    peer = _ScriptedPeer([b"0,{},EnableRobot();0,{3},RobotMode();"])
     channel = CommandChannel(peer.client, "dashboard", reply_timeout_s=1.0)
     try:
         assert channel.request("EnableRobot()").echo == "EnableRobot()"

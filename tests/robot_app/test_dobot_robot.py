@@ -60,6 +60,14 @@ def robot(fake):
     r.disconnect()
 
 
+def _feed_lost(robot: DobotCR5Robot) -> bool:
+    try:
+        robot.joint_positions()
+    except RobotConnectionError:
+        return True
+    return False
+
+
 def _motion_after(fake: FakeDobotController, start: int):
     return [c for c in fake.commands()[start:] if c.name in MOTION_COMMANDS]
 
@@ -192,8 +200,7 @@ def test_dropped_connection_during_execute(fake, execution):
     with pytest.raises(RobotConnectionError):
         robot.execute(traj)
     robot.stop()  # a dead link: must not raise
-    with pytest.raises(RobotConnectionError):
-        robot.joint_positions()
+    assert _wait_until(lambda: _feed_lost(robot))
     robot.disconnect()
     assert not fake.commands()[fake.fault_index :]
 
@@ -256,8 +263,8 @@ def test_state_error_codes(fake, robot, fault, kind):
 @pytest.mark.parametrize("kind", ["length", "test_value"])
 def test_bad_feedback_packet_breaks_the_feed(fake, robot, kind):
     fake.corrupt_feedback(kind)
-    assert _wait_until(lambda: not robot._reader.alive)
-    with pytest.raises(RobotConnectionError, match="feedback"):
+    assert _wait_until(lambda: _feed_lost(robot))
+    with pytest.raises(RobotConnectionError, match="feedback stream lost"):
         robot.joint_positions()
 
 
