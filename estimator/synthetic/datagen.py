@@ -84,6 +84,7 @@ __all__ = [
     "compute_scene_collision",
     "farthest_points",
     "generate",
+    "label_points",
     "load_preset",
     "main",
     "make_scenes",
@@ -357,9 +358,19 @@ def compute_object_label(
     mesh: trimesh.Trimesh, object_id: int, cfg: LabelConfig, gripper: GripperConfig, spacing_m: float,
     rng: np.random.Generator,
 ) -> dict[str, NDArray]:
-    """The GraspNet label arrays of one object (module docstring): points, offsets, collision, scores."""
+    """The GraspNet label arrays of one object (module docstring) at ``cfg.grasp_points``
+    farthest-point samples of its surface: points, offsets, collision, scores."""
     samples, _ = trimesh.sample.sample_surface(mesh, max(20 * cfg.grasp_points, 2000), seed=rng)
     points = samples[farthest_points(samples, cfg.grasp_points, rng)]
+    return label_points(mesh, object_id, points, cfg, gripper, spacing_m)
+
+
+def label_points(
+    mesh: trimesh.Trimesh, object_id: int, points: NDArray, cfg: LabelConfig, gripper: GripperConfig,
+    spacing_m: float,
+) -> dict[str, NDArray]:
+    """GraspNet label arrays for given grasp points (Np, 3) on ``mesh`` (object frame)."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     n = len(points)
     view_ids = np.arange(0, 300, cfg.view_stride)
     shape = (n, 300, NUM_ANGLES, NUM_DEPTHS)

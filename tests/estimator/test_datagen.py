@@ -1,0 +1,132 @@
+"""grasp-datagen: the mini preset in the GraspNet layout, labels, resumability, shards."""
+
+import filecmp
+import shutil
+
+import numpy as np
+import pytest
+import scipy.io
+import trimesh
+
+from estimator.data.layout import GraspNetLayout
+from estimator.evaluate import GRASPNET_GRIPPER_PATH
+from estimator.geometry import generate_views, viewpoint_to_rotation
+from estimator.gripper import load_gripper
+from estimator.synthetic.datagen import (
+    ANGLES_RAD,
+    DEPTHS_M,
+    LabelConfig,
+    ViewsConfig,
+    camera_views,
+    generate,
+    label_points,
+    load_preset,
+    main,
+)
+from tests.estimator.mini_data import mini_root
+
+
+def test_box_grasp_across_parallel_faces_has_the_smallest_mu():
+    box = trimesh.creation.box(extents=(0.04, 0.06, 0.08))
+    top = np.array([[0.0, 0.0, 0.04]])  # centre of the top face
+    label = label_points(box, 100, top, LabelConfig(grasp_points=1), load_gripper(str(GRASPNET_GRIPPER_PATH)),
+                         spacing_m=0.004)
+    views = generate_views()
+    down = int(np.argmax(views[:, 2]))  # approach -view: straight down onto the top face
+    R = viewpoint_to_rotation(np.repeat(-views[down][None], 12, 0), ANGLES_RAD)
+    closing = R[:, :, 1]
+    scores = label["scores"][0, down]
+    widths = label["offsets"][0, down, :, :, 2]
+    across_x = np.abs(closing[:, 0]) > 0.99  # closing axis along the 4 cm side
+    across_y = np.abs(closing[:, 1]) > 0.99  # along the 6 cm side
+    assert across_x.any() and across_y.any()
+    np.testing.assert_allclose(scores[across_x], 0.1)
+    np.testing.assert_allclose(scores[across_y], 0.1)
+    # the opening clears the farther face, seen from the finger-tip point t + depth * approach
+    # (the top view is tilted by a few degrees), plus the 5 mm margin on each side
+    tips = top[0] + DEPTHS_M[None, :, None] * R[:, None, :, 0]  # (12, 4, 3)
+    for mask, axis, half in ((across_x, 0, 0.02), (across_y, 1, 0.03)):
+        reach = (half + np.abs(tips[mask][..., axis])) / np.abs(closing[mask][:, None, axis])
+        np.testing.assert_allclose(widths[mask], 2 * reach + 2 * 0.005, atol=2e-4)
+    valid = label["scores"] > 0
+    assert label["scores"][valid].min() == pytest.approx(0.1)
+    # approaching from below goes through the box: the fingers start inside, never a grasp
+    up = int(np.argmin(views[:, 2]))
+    assert (label["scores"][0, up] == -1).all()
+    assert label["offsets"].shape == (1, 300, 12, 4, 3)
+    np.testing.assert_allclose(label["offsets"][0, 5, 3, :, 1], DEPTHS_M)
+
+
+def test_views_lie_on_the_cap_and_look_at_the_table():
+    cfg = ViewsConfig(count=64, elevation_deg=(30.0, 70.0), distance_m=(0.5, 0.5), target_jitter_m=0.0)
+    T = camera_views(cfg, np.random.default_rng(0))
+    eye = T[:, :3, 3]
+    np.testing.assert_allclose(np.linalg.norm(eye, axis=1), 0.5)
+    elevation = np.rad2deg(np.arcsin(eye[:, 2] / 0.5))
+    assert elevation.min() >= 30.0 - 1e-9 and elevation.max() <= 70.0 + 1e-9
+    np.testing.assert_allclose(np.einsum("ni,ni->n", T[:, :3, 2], -eye / 0.5), 1.0)  # optical axis at origin
+    np.testing.assert_allclose(T[:, 2, 0], 0.0, atol=1e-12)  # camera x horizontal
+
+
+def test_mini_writes_only_graspnet_layout_files():
+    root = mini_root()
+    files = [p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()]
+    unknown = [f for f in files if GraspNetLayout.match(f) is None]
+    assert not unknown
+    keys = {GraspNetLayout.match(f) for f in files}
+    assert keys == {"object_id_list", "rgb", "depth", "label", "meta", "annotation", "camK", "camera_poses",
+                    "cam0_wrt_table", "model_points", "model_mesh", "grasp_label", "collision_label", "graspness"}
+    layout = GraspNetLayout(root)
+    assert layout.scene_ids() == [0, 1]
+    assert all(layout.ann_ids(s) == [0, 1, 2, 3] for s in (0, 1))
+
+
+def test_novel_split_scenes_use_novel_objects():
+    from estimator.synthetic.objects import load_object_split
+
+    split = load_object_split()
+    layout = GraspNetLayout(mini_root())
+    ids = [[int(t) for t in layout.path("object_id_list", scene=s).read_text().split()] for s in (0, 1)]
+    assert set(ids[0]) <= set(split.seen)  # train
+    assert set(ids[1]) <= set(split.novel)  # test_novel
+
+
+def test_resume_restores_missing_files_identically_and_clears_partials(tmp_path):
+    copy = tmp_path / "mini"
+    shutil.copytree(mini_root(), copy)
+    layout = GraspNetLayout(copy)
+    gone = [layout.path("depth", scene=1, ann=2), layout.path("meta", scene=0, ann=3),
+            layout.path("collision_label", scene=1), layout.path("graspness", scene=0, ann=1)]
+    for p in gone:
+        p.unlink()
+    partial = layout.path("rgb", scene=0, ann=0).with_name(".0000.png.part")
+    partial.write_bytes(b"half a file")
+    generate(copy, load_preset("mini"))
+    assert not partial.exists()
+    for p in gone:
+        original = mini_root() / p.relative_to(copy)
+        if p.suffix == ".npz":  # zip members carry timestamps; compare the arrays
+            with np.load(p) as a, np.load(original) as b:
+                assert sorted(a.files) == sorted(b.files)
+                for k in a.files:
+                    np.testing.assert_array_equal(a[k], b[k])
+        elif p.suffix == ".mat":  # the MAT header carries a creation time
+            a, b = scipy.io.loadmat(p), scipy.io.loadmat(original)
+            for k in ("poses", "cls_indexes", "intrinsic_matrix", "factor_depth"):
+                np.testing.assert_array_equal(a[k], b[k])
+        else:
+            assert filecmp.cmp(p, original, shallow=False), p
+
+
+def test_shards_split_the_scenes(tmp_path):
+    assert main(["--out", str(tmp_path / "a"), "--preset", "mini", "--shard", "1/2"]) == 0
+    layout = GraspNetLayout(tmp_path / "a")
+    assert layout.scene_ids() == [1]
+    assert main(["--out", str(tmp_path / "b"), "--preset", "nope"]) == 2
+
+
+def test_presets_load_and_their_splits_partition_the_scenes():
+    for name in ("mini", "cpu", "full"):
+        cfg = load_preset(name)
+        covered = sorted(s for n, (a, b) in cfg.splits.items() if n != "test" for s in range(a, b + 1))
+        assert covered == list(range(cfg.num_scenes)), name
