@@ -18,9 +18,9 @@ from typing import Literal
 
 from estimator.config import check
 
-__all__ = ["AG95GripperConfig", "DigitalGripperConfig", "DobotConfig"]
+__all__ = ["AG95GripperConfig", "DigitalGripperConfig", "DobotConfig", "ProtocolVersion"]
 
-ProtocolVersion = Literal["v3", "v4"]
+ProtocolVersion = Literal["v3", "v4"]  # controller TCP/IP protocol generation
 
 
 def _check_port(value: int, key: str) -> None:

@@ -15,9 +15,9 @@ Example:
 
 from __future__ import annotations
 
+import enum
 import logging
 import time
-from collections.abc import Callable
 from typing import Protocol
 
 from robot_app.backends.base import DeviceNotConnectedError, GraspResult, Gripper, GripperError, RobotError
@@ -43,7 +43,7 @@ class ToolCommander(Protocol):
         ...
 
 
-class AG95Register:
+class AG95Register(enum.IntEnum):
     """DH-Robotics Modbus holding registers (dh_gripper_ros ``dh_modbus_gripper.cpp``)."""
 
     INITIALIZE = 0x0100  # write 0xA5 to (re)initialise
@@ -55,7 +55,7 @@ class AG95Register:
     POSITION = 0x0202  # 0 .. 1000
 
 
-class GripState:
+class GripState(enum.IntEnum):
     """Values of ``GRIP_STATE`` (from a third-party comment on the DH protocol)."""
 
     MOVING = 0
@@ -124,7 +124,11 @@ class DobotAG95Gripper(Gripper):
             self._write(AG95Register.SPEED, cfg.speed_percent)
             if self._read(AG95Register.INIT_STATE) != 1:
                 self._write(AG95Register.INITIALIZE, _INIT_COMMAND)
-                self._wait(lambda: self._read(AG95Register.INIT_STATE) == 1, cfg.init_timeout_s, "initialisation")
+                deadline = time.monotonic() + cfg.init_timeout_s
+                while self._read(AG95Register.INIT_STATE) != 1:
+                    if time.monotonic() > deadline:
+                        raise GripperError(f"AG-95: initialisation did not finish within {cfg.init_timeout_s:.3g} s")
+                    time.sleep(cfg.poll_period_s)
         except BaseException:
             self.disconnect()
             raise
@@ -151,29 +155,19 @@ class DobotAG95Gripper(Gripper):
             raise GripperError(f"AG-95: register {register:#06x} read returned {reply.values}") from exc
         return value
 
-    def _wait(self, done: Callable[[], bool], timeout_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not done():
-            if time.monotonic() > deadline:
-                raise GripperError(f"AG-95: {what} did not finish within {timeout_s:.3g} s")
-            time.sleep(self.config.poll_period_s)
-
     def _move(self, target: int, timeout_s: float) -> tuple[int, int]:
-        """Command ``target`` (0..1000) and wait; returns the final (grip state, position)."""
+        """Command ``target`` (0..1000) and poll until stopped; returns the final (grip state, position)."""
         self._require_connected()
-        tol = self.config.position_tolerance_permille
         self._write(AG95Register.POSITION_TARGET, target)
-        final: list[tuple[int, int]] = []
-
-        def settled() -> bool:
+        deadline = time.monotonic() + timeout_s
+        while True:
             state, position = self._read(AG95Register.GRIP_STATE), self._read(AG95Register.POSITION)
-            final[:] = [(state, position)]
-            if state == GripState.CAUGHT:
-                return True
-            return state != GripState.MOVING and abs(position - target) <= tol
-
-        self._wait(settled, timeout_s, f"move to {target}")
-        return final[0]
+            reached = state != GripState.MOVING and abs(position - target) <= self.config.position_tolerance_permille
+            if state == GripState.CAUGHT or reached:
+                return state, position
+            if time.monotonic() > deadline:
+                raise GripperError(f"AG-95: move to {target} did not finish within {timeout_s:.3g} s")
+            time.sleep(self.config.poll_period_s)
 
     def _to_m(self, position: int) -> float:
         return position / _FULL_SCALE * self.config.max_width_m
@@ -245,6 +239,7 @@ class DobotDigitalGripper(Gripper):
         self._closed = closed
 
     def open(self, timeout_s: float = 5.0) -> None:
+        """Switch to open and wait ``settle_s`` (``timeout_s`` is unused: completion is not observable)."""
         self._switch(closed=False)
 
     def close(self, timeout_s: float = 5.0) -> GraspResult:

@@ -12,11 +12,11 @@ Pure functions, no sockets.  This is the unit boundary: callers pass and get SI 
 
 from __future__ import annotations
 
+import enum
 import math
 import struct
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,6 +30,7 @@ from robot_app.backends.base import (
     RobotEStop,
     RobotPowerOff,
 )
+from robot_app.backends.dobot.config import ProtocolVersion
 
 __all__ = [
     "FEEDBACK_PACKET_SIZE",
@@ -40,6 +41,7 @@ __all__ = [
     "Reply",
     "ReplyFramer",
     "RobotMode",
+    "build_feedback",
     "describe_error",
     "error_for_code",
     "format_command",
@@ -49,11 +51,8 @@ __all__ = [
     "parse_reply",
     "servoj_command",
     "stop_command",
-    "build_feedback",
     "tool_do_command",
 ]
-
-ProtocolVersion = Literal["v3", "v4"]
 
 FEEDBACK_PACKET_SIZE = 1440
 FEEDBACK_TEST_VALUE = 0x0123456789ABCDEF
@@ -63,7 +62,7 @@ class ProtocolError(RobotConnectionError):
     """The controller sent bytes that do not follow the protocol (the link is unusable)."""
 
 
-class RobotMode:
+class RobotMode(enum.IntEnum):
     """RobotMode values (``RobotMode()`` and feedback offset 24)."""
 
     INIT = 1

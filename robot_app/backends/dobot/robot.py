@@ -203,7 +203,7 @@ class DobotCR5Robot(Robot):
         """ClearError(), wait until the alarm/collision is gone, and re-enable a disabled arm.
 
         Raises:
-            RobotAlarm: the alarm is still active after ``enable_timeout_s``.
+            RobotTimeout: an alarm, collision or power-off is still shown after ``enable_timeout_s``.
         """
         self.command("ClearError()")
         self._wait(
@@ -263,10 +263,10 @@ class DobotCR5Robot(Robot):
         self._stop_requested.clear()
         try:
             if cfg.execution == "servoj":
-                self._stream_servoj(motion, trajectory, deadline)
+                self._stream_servoj(motion, reader, trajectory, deadline)
                 self._wait_settled(trajectory.q_goal, deadline, require_idle=False)
             else:
-                last_id = self._queue_movj(motion, trajectory, deadline)
+                last_id = self._queue_movj(motion, reader, trajectory, deadline)
                 if last_id is None:
                     self._wait_settled(trajectory.q_goal, deadline, require_idle=True)
                 else:
@@ -308,9 +308,10 @@ class DobotCR5Robot(Robot):
         if time.monotonic() > deadline:
             raise RobotTimeout(f"{what} did not finish before the execute() deadline")
 
-    def _stream_servoj(self, motion: CommandChannel, trajectory: Trajectory, deadline: float) -> None:
+    def _stream_servoj(
+        self, motion: CommandChannel, reader: FeedbackReader, trajectory: Trajectory, deadline: float
+    ) -> None:
         cfg = self.config
-        _, _, reader = self._channels()
         points = _resample(trajectory, cfg.servo_period_s)
         t0 = time.monotonic()
         for i, q in enumerate(points):
@@ -320,9 +321,10 @@ class DobotCR5Robot(Robot):
             if pause_s > 0:
                 time.sleep(pause_s)
 
-    def _queue_movj(self, motion: CommandChannel, trajectory: Trajectory, deadline: float) -> int | None:
+    def _queue_movj(
+        self, motion: CommandChannel, reader: FeedbackReader, trajectory: Trajectory, deadline: float
+    ) -> int | None:
         """Queue the waypoints; returns the last V4 command id (None on V3, which has no ids)."""
-        _, _, reader = self._channels()
         last_id = None
         for q in _waypoints(trajectory, self.config.movj_waypoint_period_s):
             self._check_running(reader, deadline, "queueing MovJ")
