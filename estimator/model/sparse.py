@@ -26,7 +26,7 @@ BATCH_LIMIT = 1 << (63 - 3 * FIELD_BITS)  # batch indices must lie in [0, BATCH_
 COORD_LIMIT = 1 << (FIELD_BITS - 2)  # |grid coordinate| must stay below this; the rest is headroom for offsets
 _HALF = 1 << (FIELD_BITS - 1)
 _MASK = (1 << FIELD_BITS) - 1
-_PACK_CHUNK = 1 << 22  # neighbour queries per searchsorted call (bounds memory for large clouds and kernels)
+_QUERY_BUDGET = 1 << 23  # neighbour candidates per chunk of query voxels (bounds memory for large clouds)
 
 
 def _pack(batch: Tensor, grid: Tensor) -> Tensor:
@@ -196,24 +196,65 @@ class CoordinateManager:
         return self._submanifold[key]
 
     def _build_submanifold(self, level: _Level, kernel_size: int) -> KernelMap:
-        offsets = kernel_offsets(kernel_size)
-        centre = len(offsets) // 2
-        others = [k for k in range(len(offsets)) if k != centre]
-        keys = level.keys
+        # Offsets k and volume-1-k are mirror images: the pairs of one are the pairs of the other read backwards,
+        # so only one of each mirror pair is searched (see _half_neighbours) and the other is its reverse.
+        keys, volume = level.keys, kernel_size**3
         m = keys.numel()
-        deltas = torch.tensor([_offset_key(*offsets[k]) for k in others], dtype=torch.int64, device=keys.device)
-        chunk = max(1, _PACK_CHUNK // max(m, 1))
-        ins, outs, counts = [], [], []
-        for start in range(0, len(others), chunk):
-            query = keys[None, :] + deltas[start:start + chunk, None]  # (k, M): neighbour keys of every output
-            pos = torch.searchsorted(keys, query).clamp_(max=max(m - 1, 0))
-            hit = keys[pos] == query
-            k_idx, out_sorted = hit.nonzero(as_tuple=True)  # row-major: grouped by offset, outputs in key order
-            ins.append(level.rows(pos[k_idx, out_sorted]))
-            outs.append(level.rows(out_sorted))
-            counts.extend(hit.sum(dim=1).tolist())
-        counts.insert(centre, 0)
-        return KernelMap(torch.cat(ins), torch.cat(outs), tuple(int(c) for c in counts), m, m, identity=centre)
+        chunk = max(1, _QUERY_BUDGET // volume)
+        parts = [_half_neighbours(keys, first, min(first + chunk, m), kernel_size) for first in range(0, m, chunk)]
+        k, out_sorted, in_sorted = (torch.cat(t) for t in zip(*parts))
+        if len(parts) > 1:  # each chunk is grouped by offset; regroup the whole
+            order = torch.argsort(k, stable=True)
+            k, out_sorted, in_sorted = k[order], out_sorted[order], in_sorted[order]
+        searched = _half_offsets(kernel_size)
+        sizes = torch.bincount(k, minlength=volume)[searched].tolist()
+        ins = dict(zip(searched, torch.split(level.rows(in_sorted), sizes)))
+        outs = dict(zip(searched, torch.split(level.rows(out_sorted), sizes)))
+        segments = [(ins[k], outs[k]) if k in ins else (outs[volume - 1 - k], ins[volume - 1 - k])
+                    for k in range(volume) if k != volume // 2]
+        return KernelMap(torch.cat([a for a, _ in segments]), torch.cat([b for _, b in segments]),
+                         tuple(0 if k == volume // 2 else int(ins.get(k, outs.get(volume - 1 - k)).numel())
+                               for k in range(volume)), m, m, identity=volume // 2)
+
+
+def _half_offsets(size: int) -> list[int]:
+    """Kernel offsets (ME order) searched for an odd cubic kernel: every dz in the columns (dx, dy) before the
+    centre column, and dz < 0 in the centre column. Their mirrors are exactly the other non-centre offsets."""
+    centre_column = size**2 // 2
+    return sorted(c + size**2 * iz for iz in range(size) for c in range(size**2)
+                  if c < centre_column or (c == centre_column and iz < size // 2))
+
+
+def _half_neighbours(keys: Tensor, first: int, last: int, size: int) -> tuple[Tensor, Tensor, Tensor]:
+    """Neighbours of the voxels ``keys[first:last]`` at the :func:`_half_offsets` of an odd cubic kernel.
+
+    ``keys`` are sorted and unique. Returns (k, j, pos) per found pair: kernel offset k, the query's position j and
+    the neighbour's position in ``keys``; grouped by k ascending. z is the lowest key field, so one (batch, x, y)
+    column's voxels are consecutive in key order: one binary search per column offset (dx, dy) finds where that
+    column would hold z, and the neighbour at z + dz then sits within |dz| places of it (keys are unique integers).
+    """
+    r, m = size // 2, keys.numel()
+    query = keys[first:last]
+    own = torch.arange(first, last, device=keys.device)
+    columns = [(c % size - r, c // size - r) for c in range(size**2 // 2)]
+    offsets = torch.tensor([_offset_key(dx, dy, 0) for dx, dy in columns], dtype=torch.int64, device=keys.device)
+    base = torch.cat([query[None, :] + offsets[:, None], query[None, :]])  # (C + 1, Q): the columns, then its own
+    start = torch.cat([torch.searchsorted(keys, base[:-1]), own[None, :]])
+    found = {}
+    for dz in range(-r, r + 1):
+        rows = slice(None) if dz < 0 else slice(0, -1)  # the own column is searched for dz < 0 only
+        target, origin = base[rows] + dz, start[rows]
+        pos = torch.full_like(target, -1)
+        for step in range(dz, 0) if dz < 0 else range(dz + 1):
+            cand = (origin + step).clamp_(0, max(m - 1, 0))
+            pos = torch.where(keys[cand] == target, cand, pos)
+        for row in range(pos.shape[0]):
+            found[row + size**2 * (dz + r) if row < len(columns) else size**2 // 2 + size**2 * (dz + r)] = pos[row]
+    offsets_searched = _half_offsets(size)
+    pos_all = torch.stack([found[k] for k in offsets_searched])
+    row, i = (pos_all >= 0).nonzero(as_tuple=True)
+    k = torch.tensor(offsets_searched, device=keys.device)[row]
+    return k, own[i], pos_all[row, i]
 
 
 class SparseTensor:

@@ -43,6 +43,16 @@ def me_to_spconv(w: torch.Tensor, k: int) -> torch.Tensor:
     return out
 
 
+@pytest.fixture
+def one_thread():
+    """spconv 2.3.8's CPU strided convolution races when torch runs more than one thread (its results then vary
+    from call to call); references are computed single-threaded."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 ORIGIN = -2  # dense grid index = coord - ORIGIN; negative coordinates exercise floor division
 
 
@@ -110,7 +120,7 @@ def rows_by_coords(coords: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
 
 
 @pytest.mark.parametrize("k", [3, 5])
-def test_submanifold_matches_spconv(k):
+def test_submanifold_matches_spconv(k, one_thread):
     gen = torch.Generator().manual_seed(1)
     coords = random_cloud(gen)
     feats = torch.randn(len(coords), 3, generator=gen)
@@ -123,7 +133,7 @@ def test_submanifold_matches_spconv(k):
     torch.testing.assert_close(ours.feats.detach(), ref.features, atol=1e-5, rtol=1e-5)
 
 
-def test_strided_and_inverse_match_spconv():
+def test_strided_and_inverse_match_spconv(one_thread):
     gen = torch.Generator().manual_seed(2)
     coords = random_cloud(gen)
     feats = torch.randn(len(coords), 3, generator=gen)
