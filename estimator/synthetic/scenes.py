@@ -41,7 +41,7 @@ from estimator.config import check, load_config
 from estimator.geometry import rot_z
 from estimator.synthetic.objects import ObjectLibrary, ObjectModel, ObjectSplit, load_object_split
 
-__all__ = ["Scene", "SceneConfig", "generate_scene", "load_scene_config"]
+__all__ = ["Scene", "SceneConfig", "draw_object_count", "generate_scene", "load_scene_config"]
 
 log = logging.getLogger(__name__)
 SCENE_FORMAT_VERSION = 1
@@ -292,6 +292,13 @@ def _place(
     return None
 
 
+def draw_object_count(config: SceneConfig, rng: np.random.Generator) -> int:
+    """``config.num_objects``, or Poisson(``poisson_lambda``) + 1 when it is null."""
+    if config.num_objects is not None:
+        return config.num_objects
+    return int(rng.poisson(config.poisson_lambda)) + 1
+
+
 def generate_scene(
     library: ObjectLibrary,
     config: SceneConfig | None = None,
@@ -325,8 +332,7 @@ def generate_scene(
             library.name(int(i))
     if len(pool) == 0:
         raise ValueError("generate_scene needs at least one object id to draw from")
-    wanted = config.num_objects if config.num_objects is not None else int(rng.poisson(config.poisson_lambda)) + 1
-    wanted = min(wanted, len(pool))
+    wanted = min(draw_object_count(config, rng), len(pool))
     placed = _Placed()
     ids, poses = [], []
     for object_id in rng.permutation(pool):
