@@ -185,10 +185,23 @@ class EstimatorSpec:
 
 @dataclass(frozen=True)
 class BackendSpec:
-    """A backend choice: ``type`` plus that backend's settings as a mapping (validated by the factory)."""
+    """A backend choice: ``type`` plus its settings, inline or from a YAML file (not both).
+
+    The settings are validated against the backend's own config dataclass when the app config
+    loads (``robot_app.backends.factory.parse_backend``), so a typo fails before anything moves.
+
+    Attributes:
+        type: ``dobot`` (robot), ``realsense`` (camera), ``ag95`` or ``digital`` (gripper).
+        config_file: YAML holding the settings, relative to the app config.
+        settings: the settings inline.
+    """
 
     type: str
+    config_file: Path | None = None
     settings: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        check(self.config_file is None or not self.settings, "settings", "give config_file or settings, not both")
 
 
 @dataclass(frozen=True)
@@ -204,6 +217,7 @@ class AppConfig:
         speed_factor_percent: controller speed factor for real robots.
         controller_period_s: trajectory sampling period.
         run_root: where ``runs/<timestamp>`` folders go (relative to the working directory).
+        base_dir: the folder of the app YAML (set by the loader; mock files resolve against it).
     """
 
     robot_config: Path
@@ -222,6 +236,7 @@ class AppConfig:
     speed_factor_percent: int = 30
     controller_period_s: float = 0.008
     run_root: Path = Path("runs")
+    base_dir: Path | None = None
 
     def __post_init__(self) -> None:
         if self.backend == "real":
@@ -240,7 +255,9 @@ def load_app_config(path: str | Path) -> AppConfig:
     base = path.resolve().parent
 
     def resolve(p: Path | None) -> Path | None:
-        return None if p is None or p.is_absolute() else (base / p).resolve()
+        if p is None or p.is_absolute():
+            return p
+        return (base / p).resolve()
 
     robot_config = resolve(cfg.robot_config)
     if not robot_config.exists():
@@ -248,4 +265,15 @@ def load_app_config(path: str | Path) -> AppConfig:
     estimator = cfg.estimator
     if estimator.checkpoint is not None:
         estimator = EstimatorSpec(**{**estimator.__dict__, "checkpoint": resolve(estimator.checkpoint)})
-    return AppConfig(**{**cfg.__dict__, "robot_config": robot_config, "estimator": estimator})
+    from robot_app.backends.factory import parse_backend, parse_mock
+
+    backends = {}
+    for kind in ("robot", "camera", "gripper"):
+        spec = getattr(cfg, kind)
+        if spec is not None:
+            spec = BackendSpec(spec.type, resolve(spec.config_file), spec.settings)
+            parse_backend(kind, spec, source=str(path))  # validate now; the factory parses again to build
+        backends[kind] = spec
+    parse_mock(cfg.mock, source=str(path))
+    return AppConfig(**{**cfg.__dict__, "robot_config": robot_config, "estimator": estimator, **backends,
+                        "base_dir": base})

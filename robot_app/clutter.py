@@ -272,7 +272,8 @@ class ClutterRemoval:
             q_start = self.robot.joint_positions()
             for rank, (index, T_base_grasp) in enumerate(ranked[: self.cfg.selection.max_candidates]):
                 plan = plan_grasp(self.model, q_start, T_base_grasp, drop_q=np.asarray(self.cfg.drop_q_rad),
-                                  period_s=self.period_s, scene_points_base=scene)
+                                  period_s=self.period_s, scene_points_base=scene,
+                                  open_width_m=float(grasps_ref.width[index]))
                 if isinstance(plan, PlanFailure):
                     self.log.event("candidate_rejected", cycle=self._n.cycles, index=int(index), rank=rank,
                                    reason=plan.status.name, detail=plan.reason)
@@ -285,9 +286,9 @@ class ClutterRemoval:
                 return int(index), plan, T_base_grasp
         return None
 
-    def _execute(self, plan: GraspPlan) -> AttemptOutcome:
+    def _execute(self, plan: GraspPlan, open_width_m: float) -> AttemptOutcome:
         with self._enter(State.PREGRASP):
-            self.gripper.open()
+            self.gripper.open(open_width_m)
             self.robot.execute(plan.pregrasp)
         with self._enter(State.APPROACH):
             self.robot.execute(plan.approach)
@@ -333,7 +334,7 @@ class ClutterRemoval:
         self.log.event("chosen", cycle=n.cycles, index=index, score=float(grasps.score[index]),
                        width_m=float(grasps.width[index]), T_base_grasp=T_base_grasp)
         n.attempts += 1
-        outcome = self._execute(plan)
+        outcome = self._execute(plan, min(float(grasps.width[index]), self.model.gripper.max_width_m))
         if outcome is AttemptOutcome.SUCCESS:
             n.successes += 1
             n.consecutive_failures = 0

@@ -31,6 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
+from estimator.analysis import BOX_CORRIDOR, BOX_LEFT, BOX_PALM, BOX_RIGHT, gripper_boxes, points_in_boxes
 from estimator.geometry import invert, make_transform, rot_z, transform_points
 from robot_app.kinematics import DOF, RobotModel
 from robot_app.trajectory import Trajectory
@@ -395,16 +396,14 @@ def _table_collision(q: NDArray[np.float64], model: RobotModel, name: str) -> Pl
 
 
 def _sweep_collision(points_base: NDArray[np.float64], T_base_tcp: NDArray[np.float64], model: RobotModel,
-                     offset_m: float) -> PlanFailure | None:
-    """Scene points inside the fingers or palm swept along the approach from the pre-grasp to the grasp."""
-    x_tip, x_base, x_back, half_w, half_z = _hand_extent(model)
-    outer = half_w + model.gripper.finger_width_m
-    p = transform_points(invert(T_base_tcp @ invert(model.gripper.T_grasp_tcp)), points_base)  # grasp frame
-    x, y = p[:, 0], np.abs(p[:, 1])
-    inside = (np.abs(p[:, 2]) < half_z) & (y < outer)
-    fingers = inside & (y > half_w) & (x > x_base - offset_m) & (x < x_tip)
-    palm = inside & (x > x_back - offset_m) & (x < x_base)
-    hits = int(np.count_nonzero(fingers | palm))
+                     offset_m: float, open_width_m: float) -> PlanFailure | None:
+    """Scene points inside the fingers, palm or approach corridor (``estimator.analysis.gripper_boxes``,
+    opened to ``open_width_m``, fingertips at the TCP) swept along the approach from the pre-grasp."""
+    T_base_grasp = T_base_tcp @ invert(model.gripper.T_grasp_tcp)
+    boxes = gripper_boxes(model.gripper, open_width_m, 0.0)[:, [BOX_LEFT, BOX_RIGHT, BOX_PALM, BOX_CORRIDOR]]
+    boxes[:, :, 0, 0] -= offset_m  # each box swept back along the approach by the pre-grasp offset
+    counts = points_in_boxes(points_base, T_base_grasp[None, :3, :3], T_base_grasp[None, :3, 3], boxes)
+    hits = int(counts.sum())
     if hits == 0:
         return None
     return PlanFailure(PlanStatus.COLLISION, f"{hits} scene points in the gripper's approach sweep")
@@ -459,6 +458,7 @@ def plan_grasp(
     pregrasp_offset_m: float = 0.1,
     lift_m: float = 0.15,
     scene_points_base: ArrayLike | None = None,
+    open_width_m: float | None = None,
     symmetric: bool = True,
 ) -> GraspPlan | PlanFailure:
     """Plan pre-grasp move, approach line, lift line and place move for one grasp.
@@ -473,7 +473,9 @@ def plan_grasp(
         pregrasp_offset_m: the pre-grasp TCP is backed off this far along the approach [m].
         lift_m: lift height along +z base after closing [m].
         scene_points_base: optional (N, 3) scene points [m]; none may lie in the volume the open
-            gripper's fingers and palm sweep along the approach (the object sits between the fingers).
+            gripper's fingers, palm and approach corridor sweep along the approach (the object sits
+            between the fingers).
+        open_width_m: the opening the gripper approaches with [m]; None = fully open.
         symmetric: also consider the grasp turned by pi about the approach (a parallel gripper is
             symmetric) and keep the reachable one needing the smaller pre-grasp joint move.
 
@@ -500,6 +502,8 @@ def plan_grasp(
         if points.ndim != 2 or points.shape[1] != 3:
             raise ValueError(f"scene_points_base must be (N, 3), got shape {points.shape}")
 
+    g = model.gripper
+    open_width = g.max_width_m if open_width_m is None else float(np.clip(open_width_m, g.min_width_m, g.max_width_m))
     T_tcp = model.grasp_to_tcp(T_grasp)
     failure = _pose_below_table(T_tcp, model)
     if failure is not None:
@@ -517,7 +521,8 @@ def plan_grasp(
             failures.append(PlanFailure(PlanStatus.IK_FAILED, f"pre-grasp pose unreachable "
                                                               f"(error {ik.pos_err_m * 1e3:.1f} mm)"))
     for _, T, q_pre in sorted(options, key=lambda o: o[0]):
-        plan = _plan_from_pregrasp(model, q_start, q_pre, T, drop_q, period, lift_m, pregrasp_offset_m, points)
+        plan = _plan_from_pregrasp(model, q_start, q_pre, T, drop_q, period, lift_m, pregrasp_offset_m, points,
+                                   open_width)
         if isinstance(plan, GraspPlan):
             return plan
         failures.append(plan)
@@ -528,14 +533,15 @@ def plan_grasp(
 
 def _plan_from_pregrasp(model: RobotModel, q_start: NDArray[np.float64], q_pre: NDArray[np.float64],
                         T_tcp: NDArray[np.float64], drop_q: NDArray[np.float64], period: float, lift_m: float,
-                        offset_m: float, points: NDArray[np.float64] | None) -> GraspPlan | PlanFailure:
+                        offset_m: float, points: NDArray[np.float64] | None, open_width_m: float
+                        ) -> GraspPlan | PlanFailure:
     """Plan the four segments for one TCP grasp pose whose pre-grasp IK is ``q_pre``."""
     # Cheap checks of the key poses first: the grasp itself below the table, or in the scene.
     failure = _table_collision(q_pre[None], model, "pre-grasp")
     if failure is not None:
         return failure
     if points is not None:
-        failure = _sweep_collision(points, T_tcp, model, offset_m)
+        failure = _sweep_collision(points, T_tcp, model, offset_m, open_width_m)
         if failure is not None:
             return failure
     approach = plan_cartesian_line(q_pre, T_tcp, model, period)

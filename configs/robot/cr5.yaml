@@ -14,7 +14,7 @@ camera_mount:
   translation_m: [0.0, -0.07, 0.03]
   rpy_rad: [0.0, 0.0, 0.0]
 # Written by hand-eye-calibrate; overrides camera_mount when the file exists.
-hand_eye_file: hand_eye.yaml
+hand_eye_file: ../calibration/hand_eye.yaml
 # Camera ~0.5 m above the table looking down at the workspace centre (x 0.45 m).
 home_q_rad: [0.38, 0.265, -1.622, -0.214, 1.571, 0.38]
 table_z_m: 0.0

@@ -235,7 +235,8 @@ class Gripper(_Device):
     """A parallel-jaw gripper."""
 
     @abc.abstractmethod
-    def open(self, timeout_s: float = 5.0) -> None: ...
+    def open(self, width_m: float | None = None, timeout_s: float = 5.0) -> None:
+        """Open to ``width_m`` [m] (clipped to the gripper's range), or fully when None."""
 
     @abc.abstractmethod
     def close(self, timeout_s: float = 5.0) -> GraspResult:

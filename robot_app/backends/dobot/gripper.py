@@ -20,6 +20,8 @@ import logging
 import time
 from typing import Protocol
 
+import numpy as np
+
 from robot_app.backends.base import DeviceNotConnectedError, GraspResult, Gripper, GripperError, RobotError
 from robot_app.backends.dobot.config import AG95GripperConfig, DigitalGripperConfig
 from robot_app.backends.dobot.protocol import ProtocolVersion, Reply, format_command, tool_do_command
@@ -172,9 +174,11 @@ class DobotAG95Gripper(Gripper):
     def _to_m(self, position: int) -> float:
         return position / _FULL_SCALE * self.config.max_width_m
 
-    def open(self, timeout_s: float = 5.0) -> None:
-        """Open fully; GripperError if the fingers do not get there in ``timeout_s``."""
-        state, position = self._move(_FULL_SCALE, timeout_s)
+    def open(self, width_m: float | None = None, timeout_s: float = 5.0) -> None:
+        """Open to ``width_m`` (fully when None); GripperError if the fingers do not get there in ``timeout_s``."""
+        target = _FULL_SCALE if width_m is None else int(round(np.clip(width_m / self.config.max_width_m, 0.0, 1.0)
+                                                              * _FULL_SCALE))
+        state, position = self._move(target, timeout_s)
         if state == GripState.CAUGHT:
             raise GripperError(f"AG-95: opening blocked at {self._to_m(position):.4f} m")
 
@@ -238,8 +242,9 @@ class DobotDigitalGripper(Gripper):
         time.sleep(cfg.settle_s)
         self._closed = closed
 
-    def open(self, timeout_s: float = 5.0) -> None:
-        """Switch to open and wait ``settle_s`` (``timeout_s`` is unused: completion is not observable)."""
+    def open(self, width_m: float | None = None, timeout_s: float = 5.0) -> None:
+        """Switch to open and wait ``settle_s``; always opens fully (``width_m`` cannot be honoured, and
+        ``timeout_s`` is unused: completion is not observable)."""
         self._switch(closed=False)
 
     def close(self, timeout_s: float = 5.0) -> GraspResult:

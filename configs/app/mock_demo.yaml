@@ -1,0 +1,27 @@
+# `make demo`: clear 5 objects from a simulated table with the model-free estimator.
+# The mock camera has RealSense-like depth noise and a camera mount that is 2 mm / 0.5 deg off
+# the configured one, as a real hand-eye calibration would be.
+robot_config: ../robot/cr5.yaml
+backend: mock
+estimator:
+  type: model_free
+  seed: 0
+mock:
+  seed: 3
+  scene:
+    layout: packed
+    num_objects: 5
+    object_split: novel
+  mount_error_m: 0.002
+  mount_error_deg: 0.5
+  friction_mu: 0.5
+workspace:
+  center_base_m: [0.45, 0.0, 0.0]
+  size_m: [0.3, 0.3]
+observation:
+  ref_height_m: 0.6
+stop:
+  max_attempts: 12
+  max_consecutive_failures: 2
+drop_q_rad: [-1.2, 0.1, -1.8, -1.0, 1.5708, 0.0]
+run_root: runs
