@@ -9,16 +9,19 @@ Examples::
 
 ``run`` moves through the pose set, saves every image and robot pose to a capture folder, solves with all
 five OpenCV methods, prints their residuals and writes the best to the config's ``output_file``
-(atomically, the previous file kept as ``<file>.bak``).  ``solve`` re-solves a capture folder offline.
+(atomically, the previous file kept as ``<file>.bak``); a mock run writes into its capture folder
+unless ``--out`` says otherwise.  ``solve`` re-solves a capture folder offline.
 Exit codes: 0 written (or ``--dry-run``), 1 calibration failed, 2 bad config or command line.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import logging
 import sys
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
@@ -26,7 +29,7 @@ from typing import Literal
 from calibration.board import BoardSpec, write_board
 from calibration.detection import DetectionConfig
 from calibration.io import write_hand_eye
-from calibration.mock import MockRigConfig
+from calibration.mock import MockCalibrationConfig, mock_app_config
 from calibration.poses import PoseSetConfig
 from calibration.procedure import CalibrationError, CalibrationOutcome, run_calibration, solve_capture
 from calibration.solve import DegeneratePoseSetError
@@ -50,13 +53,14 @@ class CalibrationConfig:
         board: the printed board (measure the squares on the print).
         start_q_rad: a joint configuration whose camera faces the board; None = the arm's current joints.
         poses: the pose set; detection: frame acceptance thresholds.
-        output_file: where the result goes (the robot config's ``hand_eye_file`` should name the same file).
+        output_file: where a real run's result goes (the robot config's ``hand_eye_file`` must name it).
         capture_root: capture folders ``<capture_root>/<UTC timestamp>`` go here.
         settle_s: wait after each motion before the capture on the real robot [s] (the mock does not shake);
             frame_timeout_s: camera read timeout [s].
-        backend: ``mock`` (``mock`` section) or ``real`` (devices and safety limits of ``app_config``).
-        app_config: an app YAML (``configs/app/*.yaml``) naming the real robot and camera and the safety limits.
-        mock: the mock rig (board pose, true camera mount, intrinsics, image noise).
+        backend: ``mock`` (the ``mock`` section) or ``real`` (the devices of ``app_config``).
+        app_config: an app YAML (``configs/app/*.yaml``): the real robot and camera, the workspace (table
+            frame) and the safety limits; required for ``real``, optional for ``mock`` (defaults otherwise).
+        mock: the mock world, its true camera mount and where the board lies.
     """
 
     robot_config: Path
@@ -70,13 +74,12 @@ class CalibrationConfig:
     frame_timeout_s: float = 5.0
     backend: Literal["mock", "real"] = "mock"
     app_config: Path | None = None
-    mock: MockRigConfig | None = None
+    mock: MockCalibrationConfig = field(default_factory=MockCalibrationConfig)
 
     def __post_init__(self) -> None:
         check(0.0 <= self.settle_s <= 10.0, "settle_s", f"must be in [0, 10] s, got {self.settle_s}")
         check(0.1 <= self.frame_timeout_s <= 60.0, "frame_timeout_s",
               f"must be in [0.1, 60] s, got {self.frame_timeout_s}")
-        check(self.backend != "mock" or self.mock is not None, "mock", "required when backend is mock")
         check(self.backend != "real" or self.app_config is not None, "app_config", "required when backend is real")
 
 
@@ -127,7 +130,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help=f"calibration YAML (default {DEFAULT_CONFIG})")
     r.add_argument("--backend", choices=["mock", "real"], default=None, help="override the config's backend")
     r.add_argument("--capture-dir", type=Path, default=None, help="capture folder (default <capture_root>/<UTC time>)")
-    r.add_argument("--out", type=Path, default=None, help="override the config's output_file")
+    r.add_argument("--out", type=Path, default=None,
+                   help="result file (default: the config's output_file; mock: <capture folder>/hand_eye.yaml)")
     r.add_argument("--dry-run", action="store_true", help="solve and report, write no calibration file")
     r.add_argument("--yes", action="store_true", help="real robot: do not ask before moving")
 
@@ -165,12 +169,15 @@ def _run(args: argparse.Namespace) -> int:
     cfg = load_calibration_config(args.config)
     if args.backend is not None:
         cfg = replace(cfg, backend=args.backend)
-    output = (args.out or cfg.output_file).resolve()
-    model = RobotModel.from_config(cfg.robot_config)
-    _warn_if_app_reads_elsewhere(cfg.robot_config, load_config(cfg.robot_config, RobotConfig).hand_eye_file, output)
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d-%H%M%S")
     capture_dir = args.capture_dir or cfg.capture_root / stamp
-    with _devices(cfg, model) as (robot, camera, safety_check):
+    # A mock result describes a simulated mount: it must not replace the lab calibration unless asked to.
+    output = (args.out or (cfg.output_file if cfg.backend == "real" else capture_dir / "hand_eye.yaml")).resolve()
+    model = RobotModel.from_config(cfg.robot_config)
+    if cfg.backend == "real":
+        _warn_if_app_reads_elsewhere(cfg.robot_config, load_config(cfg.robot_config, RobotConfig).hand_eye_file,
+                                     output)
+    with _devices(cfg, model, capture_dir, args.config.resolve().parent) as (robot, camera, safety_check):
         start_q = cfg.start_q_rad if cfg.start_q_rad is not None else robot.joint_positions()
         outcome = run_calibration(
             robot, camera, model, board=cfg.board, start_q=start_q, poses=cfg.poses, detection=cfg.detection,
@@ -204,15 +211,32 @@ def _warn_if_app_reads_elsewhere(robot_config: Path, hand_eye_file: Path | None,
               f"{output}; set its hand_eye_file so that the app uses the new calibration", file=sys.stderr)
 
 
-def _devices(cfg: CalibrationConfig, model):
-    """Context manager yielding connected (robot, camera, safety_check) for the config's backend."""
+@contextlib.contextmanager
+def _devices(cfg: CalibrationConfig, model, capture_dir: Path, config_dir: Path) -> Iterator[tuple]:
+    """Connected (robot behind the safety layer, camera, safety check) for the config's backend.
+
+    The mock's board texture is written into the capture folder; relative paths in ``mock.world`` are
+    relative to ``config_dir`` (the calibration YAML's folder).  The gripper is not needed, so it is
+    neither connected nor moved.
+    """
+    from robot_app.app_config import load_app_config
+    from robot_app.backends.factory import make_devices
+    from robot_app.safety import GuardedRobot, SafetyLayer
+
+    base = load_app_config(cfg.app_config) if cfg.app_config is not None else None
+    if base is not None and base.robot_config.resolve() != cfg.robot_config.resolve():
+        raise ConfigError(f"the app config uses robot config {base.robot_config}, the calibration "
+                          f"{cfg.robot_config}: they must be the same file", source=str(cfg.app_config))
     if cfg.backend == "mock":
-        from calibration.mock import mock_devices
-
-        return mock_devices(model, cfg.board, cfg.mock)
-    from calibration.real import real_devices
-
-    return real_devices(cfg.app_config, model)
+        app = mock_app_config(cfg.robot_config, cfg.board, cfg.mock, capture_dir, base=base,
+                              base_dir=config_dir).app_config
+    else:
+        app = replace(base, backend="real")
+    devices = make_devices(app, model)
+    safety = SafetyLayer(model, app.safety, app.workspace)
+    robot = GuardedRobot(devices.robot, safety)
+    with robot, devices.camera:
+        yield robot, devices.camera, safety.violations
 
 
 def main(argv: list[str] | None = None) -> int:

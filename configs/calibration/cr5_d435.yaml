@@ -30,22 +30,16 @@ capture_root: runs/calibration
 settle_s: 0.5
 frame_timeout_s: 5.0
 backend: mock
-# backend real: robot, camera and safety limits of the lab app config.
+# backend real: robot, camera, workspace and safety limits of the lab app config (optional for mock).
 app_config: ../app/cr5_d435.yaml
-# backend mock: the board on the table under the home view; the true camera mount is the nominal one
-# of the robot config moved by mount_error_* (what the calibration has to find).
+# backend mock: the app's mock world, an empty table with the board on it. Its camera renders from the
+# true mount, the robot config's camera_mount moved by mount_error_m / mount_error_deg in a random
+# direction (seeded): what the calibration has to find.
 mock:
-  initial_q_rad: [0.38, 0.265, -1.622, -0.214, 1.571, 0.38]
-  board_center_base_m: [0.45, 0.0, 0.0]
+  world:
+    seed: 0
+    mount_error_m: 0.008
+    mount_error_deg: 1.5
+  board_center_table_m: [0.0, 0.0]   # table frame: origin at the app's workspace centre
   board_yaw_rad: 0.2
-  mount_error_translation_m: [0.004, -0.006, 0.003]
-  mount_error_rpy_rad: [0.012, -0.008, 0.02]
-  width: 640
-  height: 480
-  fx: 615.0
-  fy: 615.0
-  cx: 320.0
-  cy: 240.0
-  blur_sigma_px: 0.7
-  noise_std: 2.0
-  seed: 0
+  print_margin_m: 0.01

@@ -57,6 +57,7 @@ def render_plane_texture(
     *,
     background_color: ArrayLike | None = None,
     background_depth_m: ArrayLike | None = None,
+    occlusion_margin_m: float = 0.01,
     blur_sigma_px: float = 0.0,
     noise_std: float = 0.0,
     supersample: int = 2,
@@ -71,6 +72,8 @@ def render_plane_texture(
         image_size: (width, height) [px].
         background_color: (H, W, 3) uint8 RGB behind the plane; mid grey when None.
         background_depth_m: (H, W) depth of the background [m], 0 = nothing (infinitely far); None = all 0.
+        occlusion_margin_m: the background hides the plane only where it is nearer by more than this [m], so
+            the depth noise of a background render does not punch holes into a board lying on its table.
         blur_sigma_px: Gaussian blur of the final colour image (defocus / optics) [px]; 0 = none.
         noise_std: standard deviation of additive Gaussian colour noise [grey levels]; needs ``rng`` when > 0.
         supersample: colour samples per pixel along each axis (anti-aliasing), >= 1.
@@ -92,9 +95,9 @@ def render_plane_texture(
         raise ValueError(f"render_plane_texture: image_size must be positive, got {image_size}")
     if supersample < 1:
         raise ValueError(f"render_plane_texture: supersample must be >= 1, got {supersample}")
-    if blur_sigma_px < 0 or noise_std < 0:
-        raise ValueError(f"render_plane_texture: blur_sigma_px ({blur_sigma_px}) and noise_std ({noise_std}) "
-                         "must be >= 0")
+    if blur_sigma_px < 0 or noise_std < 0 or occlusion_margin_m < 0:
+        raise ValueError(f"render_plane_texture: blur_sigma_px ({blur_sigma_px}), noise_std ({noise_std}) and "
+                         f"occlusion_margin_m ({occlusion_margin_m}) must be >= 0")
     if noise_std > 0 and rng is None:
         raise ValueError("render_plane_texture: noise_std > 0 needs a numpy Generator (rng)")
     bg_color, bg_depth = _background(background_color, background_depth_m, width, height)
@@ -140,7 +143,7 @@ def render_plane_texture(
             mask = cv2.resize(mask, (width, height), interpolation=cv2.INTER_AREA)
         # Rays that meet the plane behind the camera also map inside the texture under a homography.
         in_front = plane_depth > _NEAR_M
-        occluded = (bg_depth > 0) & (bg_depth < plane_depth)
+        occluded = (bg_depth > 0) & (bg_depth < plane_depth - occlusion_margin_m)
         coverage = np.where(in_front & ~occluded, np.clip(mask, 0.0, 1.0), 0.0).astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore"):
             plane_color = np.where(mask[..., None] > 1e-6, warped / np.maximum(mask[..., None], 1e-6), 0.0)

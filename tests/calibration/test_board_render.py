@@ -117,3 +117,14 @@ def test_bad_input_is_named(kwargs, match):
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         render_plane_texture(**args)
+
+
+def test_depth_noise_of_the_background_does_not_punch_holes():
+    # A board lying on a table: the noisy table depth is up to 5 mm nearer than the board in places.
+    T = make_transform(np.eye(3), (-0.1, -0.05, 0.5))
+    tex = np.full((50, 100), 255, np.uint8)
+    table = np.full(SIZE[::-1], 0.5, np.float32) - 0.005 * np.random.default_rng(0).random(SIZE[::-1], np.float32)
+    kept = render_plane_texture(tex, (0.2, 0.1), T, K, SIZE, background_depth_m=table)
+    assert kept.coverage[75:165, 65:255].min() == pytest.approx(1.0)
+    holes = render_plane_texture(tex, (0.2, 0.1), T, K, SIZE, background_depth_m=table, occlusion_margin_m=0.0)
+    assert holes.coverage[75:165, 65:255].mean() < 0.05

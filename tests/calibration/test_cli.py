@@ -21,6 +21,7 @@ def _config(tmp_path: Path, **changes) -> Path:
     """The shipped config with absolute paths and ``changes`` applied, written to tmp_path."""
     data = yaml.safe_load(CONFIG.read_text())
     data["robot_config"] = str(REPO / "configs" / "robot" / "cr5.yaml")
+    data["app_config"] = str(REPO / "configs" / "app" / "cr5_d435.yaml")
     data["output_file"] = str(tmp_path / "hand_eye.yaml")
     data["capture_root"] = str(tmp_path / "captures")
     for key, value in changes.items():
@@ -35,6 +36,7 @@ def test_shipped_config_loads():
     assert cfg.output_file == REPO / "configs" / "calibration" / "hand_eye.yaml"
     assert cfg.robot_config == REPO / "configs" / "robot" / "cr5.yaml"
     assert cfg.backend == "mock" and cfg.mock is not None
+    assert cfg.app_config == REPO / "configs" / "app" / "cr5_d435.yaml" and cfg.app_config.is_file()
     assert 15 <= cfg.poses.num_poses <= 20 and 15 <= cfg.poses.tilt_deg <= 30
 
 
@@ -54,16 +56,19 @@ def test_board_command_bad_values(tmp_path, capsys):
         main(["board", "--out", str(tmp_path / "b.png"), "--squares", "seven"])
 
 
-def test_run_then_solve_offline(tmp_path, capsys):
+def test_mock_run_writes_into_its_capture_folder_then_solve_offline(tmp_path, capsys):
     config = _config(tmp_path, poses={"num_poses": 8, "seed": 1})
     capture = tmp_path / "cap"
     assert main(["run", "--config", str(config), "--backend", "mock", "--capture-dir", str(capture)]) == 0
-    out = capsys.readouterr()
-    assert "chosen:" in out.out and f"wrote {tmp_path / 'hand_eye.yaml'}" in out.out
-    # The test's robot config reads its hand-eye file from elsewhere: the tool says so.
-    assert "warning: the robot config" in out.err
-    first = read_T_flange_camera(tmp_path / "hand_eye.yaml")
-    assert main(["solve", "--from", str(capture), "--config", str(config)]) == 0
+    out = capsys.readouterr().out
+    # A mock result must not replace the lab calibration: it goes into the capture folder.
+    assert "chosen:" in out and f"wrote {capture / 'hand_eye.yaml'}" in out
+    assert not (tmp_path / "hand_eye.yaml").exists()
+    assert (capture / "mock_board.png").is_file() and (capture / "mock_empty_table.json").is_file()
+    first = read_T_flange_camera(capture / "hand_eye.yaml")
+    # Offline: written to the config's output_file, twice (the second keeps the first as backup).
+    for _ in range(2):
+        assert main(["solve", "--from", str(capture), "--config", str(config)]) == 0
     assert "previous calibration kept as" in capsys.readouterr().out
     np.testing.assert_allclose(read_T_flange_camera(tmp_path / "hand_eye.yaml"), first, atol=1e-6)
     np.testing.assert_allclose(read_T_flange_camera(tmp_path / "hand_eye.yaml.bak"), first, atol=1e-6)
@@ -82,9 +87,19 @@ def test_config_errors_exit_2_naming_file_and_key(tmp_path, capsys):
 
 
 def test_calibration_failure_exits_1(tmp_path, capsys):
-    mock = yaml.safe_load(CONFIG.read_text())["mock"]
-    mock["board_center_base_m"] = [0.45, 0.8, 0.0]
-    config = _config(tmp_path, mock=mock)
+    config = _config(tmp_path)
+    data = yaml.safe_load(config.read_text())
+    data["mock"]["board_center_table_m"] = [0.0, 0.8]
+    config.write_text(yaml.safe_dump(data))
     assert main(["run", "--config", str(config), "--capture-dir", str(tmp_path / "c")]) == 1
     assert "board not visible" in capsys.readouterr().err
-    assert not (tmp_path / "hand_eye.yaml").exists()
+    assert not (tmp_path / "c" / "hand_eye.yaml").exists()
+
+
+def test_mock_world_must_not_set_its_own_board(tmp_path, capsys):
+    config = _config(tmp_path)
+    data = yaml.safe_load(config.read_text())
+    data["mock"]["world"]["board"] = {"image": "x.png", "size_m": [0.2, 0.1]}
+    config.write_text(yaml.safe_dump(data))
+    assert main(["run", "--config", str(config)]) == 2
+    assert "mock.world.board" in capsys.readouterr().err

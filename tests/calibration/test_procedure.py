@@ -1,4 +1,4 @@
-"""End to end against the mock rig: recover the true mount from 15 poses; refusals with clear messages."""
+"""End to end against the app's mock world: recover the true mount from 15 poses; refusals are clear."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from calibration.board import BoardSpec
 from calibration.detection import DetectionConfig, FrameStatus
 from calibration.io import load_capture
-from calibration.mock import MockBoardCamera, MockRigConfig, make_mock_rig
+from calibration.mock import MockCalibrationConfig, mock_app_config
 from calibration.poses import PoseSetConfig
 from calibration.procedure import (
     BoardNotVisibleError,
@@ -22,12 +22,17 @@ from calibration.procedure import (
 )
 from calibration.solve import DegeneratePoseSetError
 from estimator.geometry import invert, rotation_angle
-from robot_app.backends.base import DeviceNotConnectedError
+from robot_app.backends.base import Camera, DeviceNotConnectedError
+from robot_app.backends.factory import make_devices
 from robot_app.kinematics import RobotModel
+from robot_app.safety import GuardedRobot, SafetyLayer
 
-ROBOT = Path(__file__).resolve().parents[2] / "configs" / "robot" / "cr5.yaml"
+REPO = Path(__file__).resolve().parents[2]
+ROBOT = REPO / "configs" / "robot" / "cr5.yaml"
 BOARD = BoardSpec()
 FIFTEEN = PoseSetConfig(num_poses=15)
+MOCK = MockCalibrationConfig(world={"seed": 0, "mount_error_m": 0.008, "mount_error_deg": 1.5},
+                             board_center_table_m=(0.0, 0.0), board_yaw_rad=0.2)
 
 
 @pytest.fixture(scope="module")
@@ -35,16 +40,25 @@ def model() -> RobotModel:
     return RobotModel.from_config(ROBOT)
 
 
-def _rig_config(model: RobotModel, **overrides) -> MockRigConfig:
-    return replace(MockRigConfig(initial_q_rad=tuple(model.home_q), board_yaw_rad=0.2), **overrides)
+class _Rig:
+    """Mock devices behind the safety layer, and the ground truth."""
+
+    def __init__(self, model: RobotModel, folder: Path, mock: MockCalibrationConfig = MOCK) -> None:
+        placement = mock_app_config(ROBOT, BOARD, mock, folder)
+        app = placement.app_config
+        self.devices = make_devices(app, model)
+        self.safety = SafetyLayer(model, app.safety, app.workspace)
+        self.robot = GuardedRobot(self.devices.robot, self.safety)
+        world = self.devices.mock_world
+        self.T_flange_camera_true = world.T_flange_camera_true
+        self.T_base_board_true = world.T_base_table @ placement.T_table_board
 
 
-def _run(model, rig_cfg, capture_dir, poses=FIFTEEN, **kwargs):
-    arm, camera, truth = make_mock_rig(model, BOARD, rig_cfg)
-    with arm, camera:
-        outcome = run_calibration(arm, camera, model, board=BOARD, start_q=model.home_q, poses=poses,
-                                  detection=DetectionConfig(), capture_dir=capture_dir, settle_s=0.0, **kwargs)
-    return outcome, truth, arm
+def _calibrate(model, rig: _Rig, camera: Camera, capture_dir: Path, poses=FIFTEEN, detection=None, **kwargs):
+    with rig.robot, camera:
+        return run_calibration(rig.robot, camera, model, board=BOARD, start_q=model.home_q, poses=poses,
+                               detection=detection or DetectionConfig(), capture_dir=capture_dir, settle_s=0.0,
+                               safety_check=rig.safety.violations, **kwargs)
 
 
 def _error(T_est, T_true):
@@ -54,31 +68,35 @@ def _error(T_est, T_true):
 
 @pytest.fixture(scope="module")
 def calibrated(model, tmp_path_factory):
-    capture = tmp_path_factory.mktemp("calib") / "capture"
-    return (*_run(model, _rig_config(model), capture), capture)
+    folder = tmp_path_factory.mktemp("calib")
+    rig = _Rig(model, folder)
+    outcome = _calibrate(model, rig, rig.devices.camera, folder / "capture")
+    return outcome, rig, folder / "capture"
 
 
 def test_recovers_the_true_mount_from_15_poses(model, calibrated):
-    outcome, truth, arm, _capture = calibrated
+    outcome, rig, _capture = calibrated
     assert len(outcome.frames) == 15
     assert all(f.observation.ok for f in outcome.frames)
     assert outcome.result.pose_count == 15
-    # The configured mount is off by ~7.8 mm and ~1.4 deg: the calibration has to find the difference.
-    nominal_mm, nominal_deg = _error(model.T_flange_camera, truth.T_flange_camera)
-    assert nominal_mm > 5.0 and nominal_deg > 1.0
-    err_mm, err_deg = _error(outcome.result.best.T_flange_camera, truth.T_flange_camera)
+    # The configured mount is 8 mm / 1.5 deg off the true one: the calibration has to find the difference.
+    nominal_mm, nominal_deg = _error(model.T_flange_camera, rig.T_flange_camera_true)
+    assert nominal_mm == pytest.approx(8.0, abs=1e-6) and nominal_deg == pytest.approx(1.5, abs=1e-6)
+    err_mm, err_deg = _error(outcome.result.best.T_flange_camera, rig.T_flange_camera_true)
     assert err_mm < 2.0 and err_deg < 0.2
-    board_mm, _ = _error(outcome.result.best.T_base_board, truth.T_base_board)
-    assert board_mm < 3.0
+    board_mm, board_deg = _error(outcome.result.best.T_base_board, rig.T_base_board_true)
+    assert board_mm < 3.0 and board_deg < 0.5
     assert len(outcome.result.solutions) + len(outcome.result.failed) == 5
-    # The arm came back to where the pose set started.
-    assert np.max(np.abs(arm.executed[-1].q_goal - arm.executed[1].q_start)) < 1e-9
+    # Every motion went through the safety layer, and the arm came back to where the pose set started.
+    executed = rig.devices.mock_world.executed
+    assert len(executed) == 1 + 15 + 1
+    assert np.max(np.abs(executed[-1].q_goal - executed[1].q_start)) < 1e-9
     text = outcome.summary()
     assert "15 captured, 15 used" in text and "chosen:" in text
 
 
 def test_capture_folder_resolves_offline_to_the_same_answer(calibrated):
-    outcome, _truth, _arm, capture = calibrated
+    outcome, _rig, capture = calibrated
     manifest = load_capture(capture)
     assert len(manifest.records) == 15
     assert all((capture / r.color).is_file() and (capture / r.depth).is_file() for r in manifest.records)
@@ -89,60 +107,84 @@ def test_capture_folder_resolves_offline_to_the_same_answer(calibrated):
 
 
 def test_board_out_of_view_is_a_clear_error(model, tmp_path):
+    rig = _Rig(model, tmp_path, replace(MOCK, board_center_table_m=(0.0, 0.6)))
     with pytest.raises(BoardNotVisibleError, match="board not visible from the start pose"):
-        _run(model, _rig_config(model, board_center_base_m=(0.45, 0.6, 0.0)), tmp_path / "c")
+        _calibrate(model, rig, rig.devices.camera, tmp_path / "c")
+
+
+class _Wrapped(Camera):
+    """Delegates to a camera; subclasses change what it reports."""
+
+    def __init__(self, inner: Camera) -> None:
+        self.inner = inner
+        self.reads = 0
+
+    @property
+    def is_connected(self) -> bool:
+        return self.inner.is_connected
+
+    def connect(self) -> None:
+        self.inner.connect()
+
+    def disconnect(self) -> None:
+        self.inner.disconnect()
+
+    @property
+    def intrinsics(self):
+        return self.inner.intrinsics
+
+    def read(self, timeout_s: float = 5.0):
+        self.reads += 1
+        return self.inner.read(timeout_s)
 
 
 def test_camera_without_intrinsics_is_refused(model, tmp_path):
-    class NoIntrinsics(MockBoardCamera):
+    class NoIntrinsics(_Wrapped):
         @property
         def intrinsics(self):
             raise DeviceNotConnectedError("colour stream not started")
 
-    arm, camera, truth = make_mock_rig(model, BOARD, _rig_config(model))
-    broken = NoIntrinsics(arm, model, truth, BOARD, _rig_config(model))
-    with arm, broken, pytest.raises(MissingIntrinsicsError, match="reports no intrinsics.*colour stream not started"):
-        run_calibration(arm, broken, model, board=BOARD, start_q=model.home_q, poses=PoseSetConfig(),
-                        detection=DetectionConfig(), capture_dir=tmp_path / "c", settle_s=0.0)
+    rig = _Rig(model, tmp_path)
+    with pytest.raises(MissingIntrinsicsError, match="reports no intrinsics.*colour stream not started"):
+        _calibrate(model, rig, NoIntrinsics(rig.devices.camera), tmp_path / "c")
 
 
 def test_degenerate_pose_set_is_refused_before_moving(model, tmp_path):
-    # A safety layer that allows only the first two moves leaves 2 poses: refused before the pose set runs.
+    # A safety check that passes the move to the start pose and one pose only: 1 pose is refused before moving.
     allowed = iter([[], []])
-    with pytest.raises(DegeneratePoseSetError, match="pose set refused before moving: .*at least 3 usable poses"):
-        _run(model, _rig_config(model), tmp_path / "c", safety_check=lambda traj: next(allowed, ["blocked"]))
+    rig = _Rig(model, tmp_path)
+    refused = pytest.raises(DegeneratePoseSetError, match="pose set refused before moving: .*at least 3 usable "
+                            "poses, got 1")
+    with refused, rig.robot, rig.devices.camera:
+        run_calibration(rig.robot, rig.devices.camera, model, board=BOARD, start_q=model.home_q, poses=FIFTEEN,
+                        detection=DetectionConfig(), capture_dir=tmp_path / "c", settle_s=0.0,
+                        safety_check=lambda traj: next(allowed, ["blocked"]))
     assert not (tmp_path / "c").exists()
+    assert len(rig.devices.mock_world.executed) == 1  # only the move to the start pose
 
 
 def test_frames_without_board_are_rejected_and_counted(model, tmp_path):
-    # Blank frames everywhere but the start: after the pose set, nothing is usable.
-    class BoardOnlyAtStart(MockBoardCamera):
-        reads = 0
-
+    class BoardOnlyAtStart(_Wrapped):
         def read(self, timeout_s: float = 5.0):
             frame = super().read(timeout_s)
-            type(self).reads += 1
-            if type(self).reads > 1:
-                return replace(frame, color=np.full_like(frame.color, 128))
-            return frame
+            return frame if self.reads == 1 else replace(frame, color=np.full_like(frame.color, 128))
 
-    arm, _camera, truth = make_mock_rig(model, BOARD, _rig_config(model))
-    camera = BoardOnlyAtStart(arm, model, truth, BOARD, _rig_config(model))
-    with arm, camera, pytest.raises(DegeneratePoseSetError, match=r"0 of 6 frames usable; rejected: 6 no_board"):
-        run_calibration(arm, camera, model, board=BOARD, start_q=model.home_q, poses=PoseSetConfig(num_poses=6),
-                        detection=DetectionConfig(), capture_dir=tmp_path / "c", settle_s=0.0)
+    rig = _Rig(model, tmp_path)
+    with pytest.raises(DegeneratePoseSetError, match=r"0 of 6 frames usable; rejected: 6 no_board"):
+        _calibrate(model, rig, BoardOnlyAtStart(rig.devices.camera), tmp_path / "c", poses=PoseSetConfig(num_poses=6))
     assert len(load_capture(tmp_path / "c").records) == 6  # every frame saved all the same
 
 
 def test_operator_can_abort(model, tmp_path):
+    rig = _Rig(model, tmp_path)
     with pytest.raises(CalibrationError, match="aborted by the operator"):
-        _run(model, _rig_config(model), tmp_path / "c", confirm=lambda message: False)
+        _calibrate(model, rig, rig.devices.camera, tmp_path / "c", confirm=lambda message: False)
+    assert rig.devices.mock_world.executed == []
 
 
 def test_start_frame_rejection_names_the_reason(model, tmp_path):
     # The board is in view, but min_corners asks for more corners than the board has.
-    arm, camera, _truth = make_mock_rig(model, BOARD, _rig_config(model))
-    with arm, camera, pytest.raises(BoardNotVisibleError, match=FrameStatus.TOO_FEW_CORNERS.value):
-        run_calibration(arm, camera, model, board=BOARD, start_q=model.home_q, poses=PoseSetConfig(),
-                        detection=DetectionConfig(min_corners=BOARD.num_corners + 1), capture_dir=tmp_path / "c",
-                        settle_s=0.0)
+    rig = _Rig(model, tmp_path)
+    with pytest.raises(BoardNotVisibleError, match=FrameStatus.TOO_FEW_CORNERS.value):
+        _calibrate(model, rig, rig.devices.camera, tmp_path / "c",
+                   detection=DetectionConfig(min_corners=BOARD.num_corners + 1))
