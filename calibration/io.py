@@ -7,9 +7,10 @@ Hand-eye YAML (read by ``robot_app.kinematics.read_T_flange_camera``; only ``T_f
     quaternion_xyzw: [x, y, z, w]          (scalar last)
     method, pose_count, date, residuals, board_consistency, methods (every method's numbers), capture_dir
 
-A capture folder holds ``capture.yaml`` (board, intrinsics, nominal mount, one record per pose with its
-joints and flange pose) and per pose ``NNN_color.png`` (RGB saved as PNG) and ``NNN_depth.png`` (uint16 mm).
-``capture.yaml`` is rewritten atomically after every pose, so an interrupted run leaves a solvable folder.
+A capture folder holds ``capture.yaml`` (board, intrinsics, the mount configured at capture time, one record
+per pose with its joints and flange pose) and per pose ``NNN_color.png`` (RGB saved as PNG) and
+``NNN_depth.png`` (uint16 mm).  ``capture.yaml`` is rewritten atomically after every pose, so an
+interrupted run leaves a solvable folder.
 """
 
 from __future__ import annotations
@@ -175,7 +176,7 @@ class CaptureManifest:
 
     board: BoardSpec
     intrinsics: CameraIntrinsics
-    T_flange_camera_nominal: list[list[float]]
+    T_flange_camera_configured: list[list[float]]
     records: list[CaptureRecord] = field(default_factory=list)
 
 
@@ -192,13 +193,13 @@ class CaptureWriter:
     """Saves every pose of a run into ``folder`` as it is taken."""
 
     def __init__(
-        self, folder: str | Path, board: BoardSpec, intrinsics: CameraIntrinsics, T_flange_camera_nominal: ArrayLike
+        self, folder: str | Path, board: BoardSpec, intrinsics: CameraIntrinsics, T_flange_camera_configured: ArrayLike
     ) -> None:
         self.folder = Path(folder)
         if (self.folder / CAPTURE_FILE).exists():
             raise FileExistsError(f"{self.folder} already holds a capture; choose a new folder")
         self.folder.mkdir(parents=True, exist_ok=True)
-        self._manifest = CaptureManifest(board, intrinsics, _floats(T_flange_camera_nominal), [])
+        self._manifest = CaptureManifest(board, intrinsics, _floats(T_flange_camera_configured), [])
         self._flush()
 
     @property

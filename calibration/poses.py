@@ -30,6 +30,7 @@ __all__ = [
     "PoseSetConfig",
     "PoseSetPlan",
     "RejectReason",
+    "SafetyCheck",
     "generate_camera_poses",
     "plan_pose_sequence",
 ]

@@ -122,6 +122,6 @@ def test_load_capture_errors_name_the_problem(tmp_path):
     with pytest.raises(ConfigError, match="not a capture folder"):
         load_capture(tmp_path)
     (tmp_path / "capture.yaml").write_text("board: {}\nintrinsics: {width: 0, height: 6, fx: 1, fy: 1, cx: 0, cy: 0}\n"
-                                          "T_flange_camera_nominal: [[1]]\n")
+                                          "T_flange_camera_configured: [[1]]\n")
     with pytest.raises(ConfigError, match="intrinsics"):
         load_capture(tmp_path)
