@@ -55,8 +55,10 @@ class CalibrationConfig:
         poses: the pose set; detection: frame acceptance thresholds.
         output_file: where a real run's result goes (the robot config's ``hand_eye_file`` must name it).
         capture_root: capture folders ``<capture_root>/<UTC timestamp>`` go here.
-        settle_s: wait after each motion before the capture on the real robot [s] (the mock does not shake);
-            frame_timeout_s: camera read timeout [s].
+        settle_s: wait after each motion before the capture on the real robot [s] (the mock does not shake).
+        discard_frames: frames dropped after the settle on the real robot (the camera may still hold frames
+            taken while moving).
+        frame_timeout_s: camera read timeout [s].
         backend: ``mock`` (the ``mock`` section) or ``real`` (the devices of ``app_config``).
         app_config: an app YAML (``configs/app/*.yaml``): the real robot and camera, the workspace (table
             frame) and the safety limits; required for ``real``, optional for ``mock`` (defaults otherwise).
@@ -71,6 +73,7 @@ class CalibrationConfig:
     output_file: Path = Path("hand_eye.yaml")
     capture_root: Path = Path("runs/calibration")
     settle_s: float = 0.5
+    discard_frames: int = 2
     frame_timeout_s: float = 5.0
     backend: Literal["mock", "real"] = "mock"
     app_config: Path | None = None
@@ -78,6 +81,7 @@ class CalibrationConfig:
 
     def __post_init__(self) -> None:
         check(0.0 <= self.settle_s <= 10.0, "settle_s", f"must be in [0, 10] s, got {self.settle_s}")
+        check(0 <= self.discard_frames <= 30, "discard_frames", f"must be in [0, 30], got {self.discard_frames}")
         check(0.1 <= self.frame_timeout_s <= 60.0, "frame_timeout_s",
               f"must be in [0.1, 60] s, got {self.frame_timeout_s}")
         check(self.backend != "real" or self.app_config is not None, "app_config", "required when backend is real")
@@ -177,13 +181,14 @@ def _run(args: argparse.Namespace) -> int:
     if cfg.backend == "real":
         _warn_if_app_reads_elsewhere(cfg.robot_config, load_config(cfg.robot_config, RobotConfig).hand_eye_file,
                                      output)
+    real = cfg.backend == "real"
     with _devices(cfg, model, capture_dir, args.config.resolve().parent) as (robot, camera, safety_check):
         start_q = cfg.start_q_rad if cfg.start_q_rad is not None else robot.joint_positions()
         outcome = run_calibration(
             robot, camera, model, board=cfg.board, start_q=start_q, poses=cfg.poses, detection=cfg.detection,
-            capture_dir=capture_dir, settle_s=cfg.settle_s if cfg.backend == "real" else 0.0,
-            frame_timeout_s=cfg.frame_timeout_s,
-            safety_check=safety_check, confirm=None if (cfg.backend == "mock" or args.yes) else _ask,
+            capture_dir=capture_dir, settle_s=cfg.settle_s if real else 0.0,
+            discard_frames=cfg.discard_frames if real else 0, frame_timeout_s=cfg.frame_timeout_s,
+            safety_check=safety_check, confirm=_ask if real and not args.yes else None,
         )
     return _report(outcome, None if args.dry_run else output)
 

@@ -23,7 +23,7 @@ from calibration.io import CaptureWriter, load_capture, read_color
 from calibration.poses import PoseSetConfig, PoseSetPlan, SafetyCheck, generate_camera_poses, plan_pose_sequence
 from calibration.solve import DegeneratePoseSetError, HandEyeResult, check_pose_diversity, solve_hand_eye
 from estimator.geometry import transform_points
-from robot_app.backends.base import Camera, CameraIntrinsics, Robot
+from robot_app.backends.base import Camera, CameraIntrinsics, RGBDFrame, Robot
 from robot_app.kinematics import RobotModel
 from robot_app.planning import check_limits, plan_joint_move
 
@@ -142,6 +142,7 @@ def run_calibration(
     detection: DetectionConfig,
     capture_dir: Path,
     settle_s: float = 0.3,
+    discard_frames: int = 0,
     frame_timeout_s: float = 5.0,
     safety_check: SafetyCheck | None = None,
     confirm: Callable[[str], bool] | None = None,
@@ -150,8 +151,10 @@ def run_calibration(
 
     Steps: move to ``start_q`` (a pose facing the board), find the board, draw and plan the pose set around
     its centre (refusing a degenerate set before moving), visit each pose (settle, read joints, capture, save,
-    detect), return to ``start_q``, solve.  ``confirm(message)`` is asked before the first motion and before
-    the pose set is run (False aborts with CalibrationError); None means go ahead.
+    detect), return to ``start_q``, solve.  After each settle, ``discard_frames`` frames are read and dropped so
+    that the capture is not one the camera queued while the arm was moving.  ``confirm(message)`` is asked
+    before the first motion and before the pose set is run (False aborts with CalibrationError); None means go
+    ahead.
 
     Raises:
         MissingIntrinsicsError, BoardNotVisibleError, MotionRefusedError, DegeneratePoseSetError,
@@ -170,15 +173,19 @@ def run_calibration(
             raise MotionRefusedError(f"the move to {what} is refused: {'; '.join(violations)}")
         robot.execute(traj)
 
+    def capture() -> RGBDFrame:
+        time.sleep(settle_s)
+        for _ in range(discard_frames):
+            camera.read(timeout_s=frame_timeout_s)
+        return camera.read(timeout_s=frame_timeout_s)
+
     def ask(message: str) -> None:
         if confirm is not None and not confirm(message):
             raise CalibrationError(f"aborted by the operator at: {message}")
 
     ask(f"move to the start pose {np.round(start_q, 3).tolist()} rad")
     move(start_q, "the start pose")
-    time.sleep(settle_s)
-    frame = camera.read(timeout_s=frame_timeout_s)
-    first = detector.observe(frame.color, intrinsics.K)
+    first = detector.observe(capture().color, intrinsics.K)
     if not first.ok:
         raise BoardNotVisibleError(
             f"board not visible from the start pose ({first.describe()}); place the board "
@@ -206,9 +213,8 @@ def run_calibration(
     frames = []
     for planned in plan.poses:
         robot.execute(planned.trajectory)
-        time.sleep(settle_s)
+        frame = capture()
         q = robot.joint_positions()
-        frame = camera.read(timeout_s=frame_timeout_s)
         T_base_flange = model.fk(q, "flange")
         record = writer.add(frame, q, T_base_flange)
         obs = detector.observe(frame.color, intrinsics.K)

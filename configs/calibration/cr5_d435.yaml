@@ -27,7 +27,8 @@ detection:
   min_spread_squares: 0.5
 output_file: hand_eye.yaml    # the robot config's hand_eye_file must name this file
 capture_root: runs/calibration
-settle_s: 0.5
+settle_s: 0.5             # real robot: wait after each move, then drop discard_frames frames
+discard_frames: 2
 frame_timeout_s: 5.0
 backend: mock
 # backend real: robot, camera, workspace and safety limits of the lab app config (optional for mock).

@@ -188,3 +188,11 @@ def test_start_frame_rejection_names_the_reason(model, tmp_path):
     with pytest.raises(BoardNotVisibleError, match=FrameStatus.TOO_FEW_CORNERS.value):
         _calibrate(model, rig, rig.devices.camera, tmp_path / "c",
                    detection=DetectionConfig(min_corners=BOARD.num_corners + 1))
+
+
+def test_frames_queued_while_moving_are_dropped(model, tmp_path):
+    rig = _Rig(model, tmp_path)
+    camera = _Wrapped(rig.devices.camera)
+    outcome = _calibrate(model, rig, camera, tmp_path / "c", poses=PoseSetConfig(num_poses=4), discard_frames=2)
+    assert len(outcome.frames) == 4
+    assert camera.reads == (1 + 4) * 3  # start view and each pose: two dropped, one kept
