@@ -21,3 +21,4 @@ splits:
   train: [0, 0]
   test_novel: [1, 1]
 novel_splits: [test_novel]
+mesh_faces: 2000

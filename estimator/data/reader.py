@@ -15,7 +15,6 @@ Example:
 
 from __future__ import annotations
 
-import zipfile
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -319,8 +318,8 @@ def _read(path: Path, loader: Callable[[Path], T], what: str) -> T:
         return loader(path)
     except DatasetFileError:
         raise
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, cv2.error) as exc:
-        raise DatasetFileError(path, f"corrupt or unreadable {what}: {exc}") from exc
+    except Exception as exc:  # decoders of corrupt files raise all kinds (zlib, struct, MatReadError...)
+        raise DatasetFileError(path, f"corrupt or unreadable {what}: {type(exc).__name__}: {exc}") from exc
 
 
 def _imread(path: Path) -> NDArray:

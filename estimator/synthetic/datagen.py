@@ -296,6 +296,8 @@ class DatagenConfig:
         splits: scene splits, inclusive ``[first, last]`` ranges (also read by ``grasp-eval --splits``).
         novel_splits: splits whose scenes draw from the held-out ``novel`` objects.
         collision_point_spacing_m: surface sampling of the meshes for the gripper collision test [m].
+        mesh_faces: triangle budget of the object meshes used for rendering, labels, collisions
+            and ``textured.obj`` (the library's simplified meshes).
     """
 
     name: str
@@ -309,6 +311,7 @@ class DatagenConfig:
     noise: DepthNoiseConfig | None = field(default_factory=DepthNoiseConfig)
     novel_splits: tuple[str, ...] = ("test_novel",)
     collision_point_spacing_m: float = 0.004
+    mesh_faces: int = 8000
 
     def __post_init__(self) -> None:
         check(self.num_scenes > 0, "num_scenes", f"must be > 0, got {self.num_scenes}")
@@ -319,6 +322,7 @@ class DatagenConfig:
         check(not unknown, "novel_splits", f"names {unknown} are not in splits")
         check(0 < self.collision_point_spacing_m <= 0.01, "collision_point_spacing_m",
               f"must be in (0, 0.01] m, got {self.collision_point_spacing_m}")
+        check(self.mesh_faces >= 500, "mesh_faces", f"must be >= 500, got {self.mesh_faces}")
 
     def object_pool(self, scene: int) -> str:
         """The object split a scene draws from."""
@@ -467,15 +471,14 @@ def write_graspness(reader: GraspNetReader, scene: int, anns: Iterable[int] | No
 
 
 # --- generation ----------------------------------------------------------------------------
-_LIBRARY: ObjectLibrary | None = None
+_LIBRARIES: dict[int, ObjectLibrary] = {}
 
 
-def _library() -> ObjectLibrary:
-    """One object library per process (meshes are processed lazily and cached in it)."""
-    global _LIBRARY
-    if _LIBRARY is None:
-        _LIBRARY = ObjectLibrary()
-    return _LIBRARY
+def _library(max_faces: int) -> ObjectLibrary:
+    """One object library per process and mesh budget (meshes are processed lazily, cached in it)."""
+    if max_faces not in _LIBRARIES:
+        _LIBRARIES[max_faces] = ObjectLibrary(max_faces=max_faces)
+    return _LIBRARIES[max_faces]
 
 
 def _gripper() -> GripperConfig:
@@ -484,7 +487,7 @@ def _gripper() -> GripperConfig:
 
 def make_scenes(cfg: DatagenConfig, scene_ids: Iterable[int]) -> dict[int, Scene]:
     """The (deterministic) scene of each id."""
-    library = _library()
+    library = _library(cfg.mesh_faces)
     split = load_object_split()
     scenes = {}
     for s in scene_ids:
@@ -497,7 +500,7 @@ def _object_job(args: tuple[Path, DatagenConfig, int]) -> int:
     """Write models/XXX/* and grasp_label/XXX_labels.npz of one object unless present."""
     out, cfg, obj = args
     layout = GraspNetLayout(out)
-    mesh = _library().get(obj).simplified
+    mesh = _library(cfg.mesh_faces).get(obj).simplified
     rng = cfg.rng(obj, 0xB0B)
     points_path = layout.path("model_points", obj=obj)
     if not points_path.exists():
@@ -525,7 +528,7 @@ def _render_views(out: Path, cfg: DatagenConfig, scene_id: int, scene: Scene) ->
     _write_npy(layout.path("camK", scene=scene_id), K)
     _write_npy(layout.path("camera_poses", scene=scene_id), invert(T_table_cam0) @ T_table_cams)
     _write_npy(layout.path("cam0_wrt_table", scene=scene_id), T_table_cam0)
-    world = World.from_scene(scene, _library())
+    world = World.from_scene(scene, _library(cfg.mesh_faces))
     camera = PinholeCamera.from_matrix(K, width, height)
     keys = ("rgb", "depth", "label", "meta", "annotation")
     for ann, T_table_cam in enumerate(T_table_cams):
@@ -555,7 +558,7 @@ def _scene_job(args: tuple[Path, DatagenConfig, int, Scene]) -> int:
     if not coll_path.exists():
         ids = [int(i) for i in scene.object_ids]
         labels = [_npz_dict(layout.path("grasp_label", obj=o)) for o in ids]
-        library = _library()
+        library = _library(cfg.mesh_faces)
         coll = compute_scene_collision([library.get(o).simplified for o in ids], ids, scene.poses, labels,
                                        _gripper(), cfg.collision_point_spacing_m, cfg.labels.chunk_grasps)
         _write_npz(coll_path, **{f"arr_{i}": c for i, c in enumerate(coll)})
