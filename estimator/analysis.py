@@ -29,7 +29,6 @@ the fingers touch different objects, the width does not fit the gripper).
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -66,7 +65,8 @@ __all__ = [
 BOX_LEFT, BOX_RIGHT, BOX_PALM, BOX_CORRIDOR, BOX_INNER = range(5)
 BOX_NAMES = ("left_finger", "right_finger", "palm", "corridor", "inner")
 _COLLISION_BOXES = (BOX_LEFT, BOX_RIGHT, BOX_PALM, BOX_CORRIDOR)
-_MAX_PAIRS = 4_000_000  # grasp-point pairs per chunk in points_in_boxes (memory bound)
+_CELL_M = 0.01  # points_in_boxes: box cell side (small cells = few candidate points per cell)
+_MAX_CENTRES = 200_000  # points_in_boxes: cell centres per chunk (memory bound)
 
 
 @dataclass(frozen=True)
@@ -169,41 +169,40 @@ def points_in_boxes(
         boxes: (N, B, 2, 3) lo/hi corners in each grasp frame (e.g. a slice of :func:`gripper_boxes`).
         tree: a ``cKDTree`` of ``points`` to reuse (built if None).
 
-    Candidate points come from a ball query around each box centre (radius = half diagonal), so
-    the cost scales with the points near each grasp, not with N x M.
+    Each box is split into cells of side at most ``_CELL_M``; candidate points come from a
+    dual-tree ball query around the cell centres (radius = half the cell diagonal) and are tested
+    against their cell, so the work scales with the points near each grasp and each point counts
+    once per box.  (A point exactly on an internal cell face counts for neither cell: a
+    measure-zero event; the box's own faces are strict, as in graspnetAPI.)
     """
     n, nb = boxes.shape[:2]
     counts = np.zeros((n, nb), dtype=np.int64)
     if n == 0 or len(points) == 0:
         return counts
     tree = cKDTree(points) if tree is None else tree
-    lo, hi = boxes[:, :, 0], boxes[:, :, 1]
-    centre_g = 0.5 * (lo + hi)
-    radius = 0.5 * np.linalg.norm(hi - lo, axis=-1)
-    centre_w = t[:, None, :] + np.einsum("nij,nbj->nbi", R, centre_g)
-    nonempty = np.all(hi > lo, axis=-1)
     for b in range(nb):
-        todo = np.flatnonzero(nonempty[:, b])
-        start = 0
-        while start < len(todo):
-            # Size the chunk from the expected neighbour count of the first grasps.
-            probe = todo[start:start + 64]
-            est = max(1.0, float(np.mean(tree.query_ball_point(centre_w[probe, b], radius[probe, b],
-                                                               return_length=True))))
-            stop = start + max(1, int(_MAX_PAIRS / est))
-            idx = todo[start:stop]
-            start = stop
-            lists = tree.query_ball_point(centre_w[idx, b], radius[idx, b], workers=-1)
-            lengths = np.fromiter(map(len, lists), dtype=np.int64, count=len(idx))
-            total = int(lengths.sum())
-            if total == 0:
+        lo, hi = boxes[:, b, 0], boxes[:, b, 1]
+        todo = np.flatnonzero(np.all(hi > lo, axis=1))
+        if len(todo) == 0:
+            continue
+        dims = hi[todo] - lo[todo]
+        ncell = np.maximum(np.ceil(dims.max(axis=0) / _CELL_M - 1e-9), 1).astype(np.int64)  # shared per axis
+        grid = np.stack(np.meshgrid(*(np.arange(k) for k in ncell), indexing="ij"), axis=-1).reshape(-1, 3)
+        radius = 0.5 * float(np.linalg.norm(dims / ncell, axis=1).max()) * (1 + 1e-9)
+        chunk = max(1, _MAX_CENTRES // len(grid))
+        for start in range(0, len(todo), chunk):
+            idx = todo[start:start + chunk]
+            half = 0.5 * (hi[idx] - lo[idx]) / ncell  # (k, 3) cell half size per grasp
+            centre_g = lo[idx, None, :] + (2 * grid[None] + 1) * half[:, None, :]
+            centre_w = (t[idx, None, :] + np.einsum("kij,kcj->kci", R[idx], centre_g)).reshape(-1, 3)
+            pairs = tree.sparse_distance_matrix(cKDTree(centre_w), radius, output_type="ndarray")
+            if len(pairs) == 0:
                 continue
-            pts = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=total)
-            owner = np.repeat(np.arange(len(idx)), lengths)
-            g = idx[owner]
-            q = np.einsum("nij,ni->nj", R[g], points[pts] - t[g])  # R^T (p - t): grasp frame
-            inside = np.all((q > lo[g, b]) & (q < hi[g, b]), axis=1)
-            counts[idx, b] += np.bincount(owner, weights=inside, minlength=len(idx)).astype(np.int64)
+            owner = pairs["j"] // len(grid)
+            d = points[pairs["i"]] - centre_w[pairs["j"]]
+            q = np.einsum("nji,nj->ni", R[idx[owner]], d)  # R^T d: offset from the cell centre, grasp axes
+            inside = np.all(np.abs(q) < half[owner], axis=1)
+            counts[idx, b] += np.bincount(owner[inside], minlength=len(idx))
     return counts
 
 
@@ -218,7 +217,8 @@ class AnalysisScene:
         object_ids: the id reported for each mesh.
         poses: (N, 4, 4) ``T_scene_object`` per mesh; None = identity (meshes already in the scene frame).
         table_z_m: the table is the half-space z < table_z_m; None = no table (single-object analysis).
-        point_spacing_m: surface sampling density for the box collision test [m].
+        point_spacing_m: surface sampling for the box collision test: area / spacing^2 uniform
+            random samples per mesh [m].
         seed: seed of the surface sampling.
 
     Raises:
@@ -255,7 +255,7 @@ class AnalysisScene:
                                       o3d.core.Tensor(mesh.faces.astype(np.uint32)))
             count = int(np.ceil(mesh.area / point_spacing_m**2))
             sampled, _ = trimesh.sample.sample_surface(mesh, count, seed=rng)
-            p = np.vstack([mesh.vertices, sampled]) @ Ti[:3, :3].T + Ti[:3, 3]
+            p = sampled @ Ti[:3, :3].T + Ti[:3, 3]
             points.append(p)
             owners.append(np.full(len(p), object_id, dtype=np.int64))
         self.points = np.vstack(points)

@@ -177,7 +177,7 @@ def test_points_in_boxes_matches_brute_force(monkeypatch):
     R *= np.sign(np.linalg.det(R))[:, None, None]
     t = rng.uniform(-0.05, 0.05, (n, 3))
     boxes = gripper_boxes(AG95, rng.uniform(0.02, 0.09, n), rng.uniform(0.0, 0.04, n))
-    monkeypatch.setattr(analysis, "_MAX_PAIRS", 5000)  # force many chunks
+    monkeypatch.setattr(analysis, "_MAX_CENTRES", 500)  # force many chunks
     counts = points_in_boxes(points, R, t, boxes)
     local = np.einsum("nji,nmj->nmi", R, points[None] - t[:, None])  # R^T (p - t)
     lo, hi = boxes[:, :, 0], boxes[:, :, 1]
