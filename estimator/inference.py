@@ -99,11 +99,12 @@ def voxel_downsample(points: NDArray, voxel_size_m: float) -> NDArray[np.float64
     """(P, 3) centroids of the occupied voxels of ``points`` (N, 3)."""
     if len(points) == 0:
         return np.zeros((0, 3))
-    keys = np.floor(points / voxel_size_m).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
-    sums = np.zeros((len(counts), 3))
-    np.add.at(sums, inverse, points)
+    cells = np.floor(points / voxel_size_m).astype(np.int64)
+    cells -= cells.min(axis=0)
+    extent = cells.max(axis=0) + 1
+    keys = (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]  # 1-D keys: much faster than axis=0
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    sums = np.stack([np.bincount(inverse, weights=points[:, i], minlength=len(counts)) for i in range(3)], axis=1)
     return sums / counts[:, None]
 
 

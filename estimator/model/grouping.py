@@ -69,17 +69,20 @@ def cylinder_group(
     indices, valids = [], []
     with torch.no_grad():
         for s in range(0, M, step):
-            rel = points.unsqueeze(1) - centers[:, s : s + step].unsqueeze(2)  # (B, m, N, 3)
-            q = torch.matmul(rel, rotations[:, s : s + step])  # row-vector form of R^T (p - c)
-            inside = (q[..., 0] > cylinder.hmin_m) & (q[..., 0] < cylinder.hmax_m)
-            inside &= q[..., 1] ** 2 + q[..., 2] ** 2 < cylinder.radius_m**2
+            R = rotations[:, s : s + step]  # (B, m, 3, 3)
+            m = R.shape[1]
+            # q = R^T (p - c) for every (point, seed) pair as one GEMM: p^T [R_1 | ... | R_m] - c^T R
+            pq = torch.bmm(points, R.permute(0, 2, 1, 3).reshape(B, 3, 3 * m)).view(B, N, m, 3)
+            q = pq - torch.matmul(centers[:, s : s + step].unsqueeze(2), R).view(B, 1, m, 3)
+            radial = q[..., 1] ** 2 + q[..., 2] ** 2
+            inside = (q[..., 0] > cylinder.hmin_m) & (q[..., 0] < cylinder.hmax_m) & (radial < cylinder.radius_m**2)
             if point_mask is not None:
-                inside &= point_mask.unsqueeze(1)
-            key = (rel**2).sum(dim=-1) if selection == "nearest" else order.expand_as(inside)
-            key = key.masked_fill(~inside, float("inf"))
-            value, index = key.topk(k, dim=-1, largest=False, sorted=True)
-            indices.append(index)
-            valids.append(torch.isfinite(value))
+                inside &= point_mask.unsqueeze(2)
+            # |p - c|^2 = |q|^2: rotations keep distances
+            key = radial + q[..., 0] ** 2 if selection == "nearest" else order.view(1, N, 1).expand_as(inside)
+            value, index = key.masked_fill(~inside, float("inf")).topk(k, dim=1, largest=False, sorted=True)
+            indices.append(index.transpose(1, 2))
+            valids.append(torch.isfinite(value).transpose(1, 2))
         index = torch.cat(indices, dim=1)
         valid = torch.cat(valids, dim=1)
         if k < num_neighbors:

@@ -27,7 +27,10 @@ def farthest_point_sample(xyz: torch.Tensor, mask: torch.Tensor, num_samples: in
     if xyz.dim() != 3 or xyz.shape[-1] != 3 or mask.shape != xyz.shape[:2]:
         raise ValueError(f"need xyz (B, N, 3) and mask (B, N), got {tuple(xyz.shape)} and {tuple(mask.shape)}")
     B, N, _ = xyz.shape
-    xyz = xyz.detach()
+    # one (B, N) tensor per axis: the loop runs many tiny ops, and (B, N) tensors stay below
+    # torch's intra-op parallel grain far more often than (B, N, 3), which avoids a thread
+    # hand-off per op (40x slower on a loaded 2-core CPU)
+    x, y, z = (c.contiguous() for c in xyz.detach().unbind(dim=-1))
     count = mask.sum(dim=1)
     rows = torch.arange(B, device=xyz.device)
     # picked and non-candidate points sit at -1, below every real distance
@@ -37,8 +40,8 @@ def farthest_point_sample(xyz: torch.Tensor, mask: torch.Tensor, num_samples: in
     for i in range(min(num_samples, N)):
         index[:, i] = current
         dist[rows, current] = -1.0
-        d = ((xyz - xyz[rows, current].unsqueeze(1)) ** 2).sum(dim=-1)
-        dist = torch.minimum(dist, d)
+        d = (x - x[rows, current, None]) ** 2 + (y - y[rows, current, None]) ** 2 + (z - z[rows, current, None]) ** 2
+        torch.minimum(dist, d, out=dist)
         current = dist.argmax(dim=1)
     slot = torch.arange(num_samples, device=xyz.device).unsqueeze(0)
     valid = slot < count.unsqueeze(1)

@@ -35,13 +35,11 @@ def tiny_config(**model_changes) -> EstimatorConfig:
 def lattice_cloud(rng: np.random.Generator, n: int, origin_voxels=(0, 0, 120)) -> np.ndarray:
     """n points of a box-and-table scene, each 0.3 voxel or more from its voxel faces, so that
     translations by whole voxels give exactly the same voxel contents."""
-    cells = set()
-    while len(cells) < n:
-        i, j = rng.integers(-16, 16, size=2)
-        k = 0 if rng.random() < 0.5 else -rng.integers(1, 8)  # table plane, or a box rising towards the camera
-        cells.add((int(i), int(j), int(k)))
-    cells = np.array(sorted(cells))
-    rng.shuffle(cells)
+    i, j = np.meshgrid(np.arange(-16, 16), np.arange(-16, 16), indexing="ij")
+    table = np.column_stack([i.ravel(), j.ravel(), np.zeros(i.size, dtype=int)])
+    box_top = table[(np.abs(table[:, 0] + 0.5) < 8) & (np.abs(table[:, 1] + 0.5) < 8)] - [0, 0, 6]  # 3 cm closer
+    cells = np.concatenate([table, box_top])
+    cells = cells[rng.choice(len(cells), n, replace=False)]
     jitter = rng.uniform(-0.2, 0.2, size=cells.shape)
     return (cells + np.asarray(origin_voxels) + 0.5 + jitter) * VOXEL
 
