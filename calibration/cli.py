@@ -11,7 +11,7 @@ Examples::
 five OpenCV methods, prints their residuals and writes the best to the config's ``output_file``
 (atomically, the previous file kept as ``<file>.bak``); a mock run writes into its capture folder
 unless ``--out`` says otherwise.  ``solve`` re-solves a capture folder offline.
-Exit codes: 0 written (or ``--dry-run``), 1 calibration failed, 2 bad config or command line.
+Exit codes: 0 written (or ``--dry-run``), 1 calibration failed or a device fault, 2 bad config or command line.
 """
 
 from __future__ import annotations
@@ -173,15 +173,15 @@ def _run(args: argparse.Namespace) -> int:
     cfg = load_calibration_config(args.config)
     if args.backend is not None:
         cfg = replace(cfg, backend=args.backend)
+    real = cfg.backend == "real"
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d-%H%M%S")
     capture_dir = args.capture_dir or cfg.capture_root / stamp
     # A mock result describes a simulated mount: it must not replace the lab calibration unless asked to.
-    output = (args.out or (cfg.output_file if cfg.backend == "real" else capture_dir / "hand_eye.yaml")).resolve()
+    output = (args.out or (cfg.output_file if real else capture_dir / "hand_eye.yaml")).resolve()
     model = RobotModel.from_config(cfg.robot_config)
-    if cfg.backend == "real":
+    if real:
         _warn_if_app_reads_elsewhere(cfg.robot_config, load_config(cfg.robot_config, RobotConfig).hand_eye_file,
                                      output)
-    real = cfg.backend == "real"
     with _devices(cfg, model, capture_dir, args.config.resolve().parent) as (robot, camera, safety_check):
         start_q = cfg.start_q_rad if cfg.start_q_rad is not None else robot.joint_positions()
         outcome = run_calibration(
@@ -247,6 +247,9 @@ def _devices(cfg: CalibrationConfig, model, capture_dir: Path, config_dir: Path)
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
+    from robot_app.backends.base import BackendError
+    from robot_app.safety import SafetyViolation
+
     handlers = {"board": _board, "run": _run, "solve": _solve}
     try:
         return handlers[args.command](args)
@@ -255,6 +258,10 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     except (CalibrationError, DegeneratePoseSetError) as exc:
         print(f"hand-eye-calibrate: calibration failed: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except (BackendError, SafetyViolation) as exc:
+        # The devices are already disconnected (context managers); the arm stopped where the fault left it.
+        print(f"hand-eye-calibrate: device fault, calibration stopped: {type(exc).__name__}: {exc}", file=sys.stderr)
         return EXIT_FAILED
 
 

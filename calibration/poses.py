@@ -55,7 +55,7 @@ class PoseSetConfig:
 
     num_poses: int = 18
     tilt_deg: float = 25.0
-    min_tilt_fraction: float = 0.5
+    min_tilt_fraction: float = 0.6
     roll_deg: float = 20.0
     shift_m: float = 0.03
     max_joint_step_rad: float = 1.2

@@ -16,7 +16,7 @@ start_q_rad: null
 poses:
   num_poses: 18           # candidates incl. the start view; those failing IK/limits/safety are skipped
   tilt_deg: 25.0          # orbit about the board centre, about a different in-image axis per pose
-  min_tilt_fraction: 0.5
+  min_tilt_fraction: 0.6   # tilts drawn in 15-25 deg
   roll_deg: 20.0          # about the optical axis, alternating sign
   shift_m: 0.03           # sideways and in distance
   max_joint_step_rad: 1.2 # IK solutions farther than this from the start joints are skipped (branch flips)

@@ -103,3 +103,24 @@ def test_mock_world_must_not_set_its_own_board(tmp_path, capsys):
     config.write_text(yaml.safe_dump(data))
     assert main(["run", "--config", str(config)]) == 2
     assert "mock.world.board" in capsys.readouterr().err
+
+
+def test_app_and_calibration_must_share_the_robot_config(tmp_path, capsys):
+    other = tmp_path / "robot"
+    other.mkdir()
+    for name in ("cr5.yaml", "cr5.urdf"):
+        (other / name).write_text((REPO / "configs" / "robot" / name).read_text())
+    (other / "cr5.yaml").write_text((other / "cr5.yaml").read_text().replace("../gripper/", str(REPO / "configs" /
+                                                                                            "gripper") + "/"))
+    config = _config(tmp_path, robot_config=str(other / "cr5.yaml"))
+    assert main(["run", "--config", str(config), "--capture-dir", str(tmp_path / "c")]) == 2
+    assert "must be the same file" in capsys.readouterr().err
+
+
+def test_device_fault_exits_1(tmp_path, capsys):
+    config = _config(tmp_path)
+    data = yaml.safe_load(config.read_text())
+    data["mock"]["world"]["faults"] = [{"kind": "camera_timeout", "at_call": 3}]
+    config.write_text(yaml.safe_dump(data))
+    assert main(["run", "--config", str(config), "--capture-dir", str(tmp_path / "c")]) == 1
+    assert "device fault, calibration stopped: CameraTimeout" in capsys.readouterr().err
