@@ -1,8 +1,17 @@
-"""GraspNet AP maths and the evaluator on synthetic frames."""
+"""GraspNet AP maths and the evaluator on the generated mini dataset."""
+
+import csv
+import json
 
 import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
 
-from estimator.evaluate import EvalConfig, FrameResult, SplitResult, frame_precision, table_points
+from estimator.data.reader import DatasetFileError, GraspNetReader
+from estimator.evaluate import FrameResult, SplitResult, dump_path, evaluate_scenes, frame_precision, main
+from estimator.geometry import generate_views, transform_points, viewpoint_to_rotation
+from estimator.grasp import GraspSet
+from tests.estimator.mini_data import mini_root
 
 
 def test_precision_at_k_uses_denominator_k():
@@ -26,13 +35,82 @@ def test_ap_columns():
     acc = np.zeros((50, 6))
     acc[:, 3] = 1.0  # only mu = 0.8 succeeds
     split = SplitResult("s", [FrameResult(0, 0, acc, np.zeros(0), 0, 0, 0, 0)])
-    assert split.ap == 1 / 6
+    assert split.ap == pytest.approx(1 / 6)
     assert split.ap_at(0.8) == 1.0
     assert split.ap_at(0.4) == 0.0
 
 
-def test_table_grid_matches_graspnet():
-    pts = table_points(EvalConfig())
-    assert pts.shape == (125 * 125 * 6, 3)
-    np.testing.assert_allclose(pts.min(axis=0), [-0.5, -0.5, -0.05])
-    np.testing.assert_allclose(pts.max(axis=0), [0.5, 0.5, 0.0], atol=1e-12)
+# --- on generated frames -------------------------------------------------------------------
+def _ground_truth(reader, scene, ann, per_object=100):
+    """The best labelled grasps (lowest mu, collision-free in the scene) in the camera frame."""
+    meta = reader.meta(scene, ann)
+    ids = list(reader.object_ids(scene))
+    collisions = reader.collision_labels(scene)
+    views = generate_views()
+    sets = []
+    for obj, T in zip(meta.object_ids, meta.poses):
+        label = reader.grasp_label(int(obj))
+        ok = (label.scores > 0) & ~collisions[ids.index(obj)]
+        cells = np.argwhere(ok)[np.argsort(label.scores[ok], kind="stable")[:per_object]]
+        off = label.offsets[tuple(cells.T)]
+        R = viewpoint_to_rotation(-views[cells[:, 1]], off[:, 0])
+        mu = label.scores[tuple(cells.T)]
+        g = GraspSet.create(score=1.1 - mu, width=off[:, 2], depth=off[:, 1], rotation=R,
+                            translation=label.points[cells[:, 0]], object_id=obj)
+        sets.append(g.transformed(T))
+    return GraspSet.concatenate(sets)
+
+
+def _random(reader, scene, ann, rng, n=200):
+    meta = reader.meta(scene, ann)
+    pts = np.concatenate([transform_points(T, reader.model_points(int(o)))
+                          for o, T in zip(meta.object_ids, meta.poses)])
+    return GraspSet.create(
+        score=rng.random(n), width=rng.uniform(0.02, 0.1, n), depth=rng.choice([0.01, 0.02, 0.03, 0.04], n),
+        rotation=Rotation.random(n, random_state=rng.integers(1 << 31)).as_matrix(),
+        translation=pts[rng.integers(len(pts), size=n)] + rng.normal(0.0, 0.01, (n, 3)),
+    )
+
+
+def _write_dump(root, make):
+    reader = GraspNetReader(mini_root())
+    for scene in reader.scene_ids():
+        for ann in reader.ann_ids(scene):
+            path = dump_path(root, scene, "realsense", ann)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            np.save(path, make(reader, scene, ann).to_array())
+
+
+def test_ground_truth_scores_far_above_random_and_empty_is_zero(tmp_path):
+    rng = np.random.default_rng(0)
+    _write_dump(tmp_path / "gt", _ground_truth)
+    _write_dump(tmp_path / "rand", lambda r, s, a: _random(r, s, a, rng))
+    _write_dump(tmp_path / "empty", lambda r, s, a: GraspSet.empty())
+    ap = {}
+    for name in ("gt", "rand", "empty"):
+        frames = evaluate_scenes(tmp_path / name, mini_root(), [0, 1])
+        assert len(frames) == 8
+        ap[name] = SplitResult(name, frames).ap
+    assert ap["gt"] > 0.6
+    assert ap["gt"] > 5 * ap["rand"] + 0.3
+    assert ap["empty"] == 0.0
+
+
+def test_cli_writes_json_markdown_plot_and_per_frame_csv(tmp_path):
+    _write_dump(tmp_path / "gt", _ground_truth)
+    out = tmp_path / "eval"
+    assert main(["--dump", str(tmp_path / "gt"), "--data", str(mini_root()), "--splits", "configs/data/mini.yaml",
+                 "--split", "train", "test_novel", "--out", str(out)]) == 0
+    result = json.loads((out / "results.json").read_text())
+    assert set(result["splits"]) == {"train", "test_novel", "overall"}
+    assert result["splits"]["train"]["frames"] == 4
+    assert 0.0 < result["splits"]["overall"]["ap"] <= 1.0
+    assert "| test_novel | 4 |" in (out / "results.md").read_text()
+    assert (out / "ap_vs_mu.png").read_bytes()[:4] == b"\x89PNG"
+    rows = list(csv.DictReader((out / "frames.csv").open()))
+    assert len(rows) == 8 and {r["split"] for r in rows} == {"train", "test_novel"}
+
+
+def test_missing_dump_file_is_named(tmp_path):
+    with pytest.raises(DatasetFileError, match=r"scene_0000/realsense/0000\.npy: missing dump"):
+        evaluate_scenes(tmp_path, mini_root(), [0])
