@@ -193,24 +193,29 @@ class ObjectGraspLabel:
 
 @dataclass(frozen=True)
 class ObjectGrasps:
-    """Grasp labels of one object in a sample, for the loss (GSNet's per-object label lists).
+    """Grasp labels of one object in a sample: the fields of ``estimator.model.losses.ObjectGrasps``
+    (GSNet's per-object label lists), so the training code passes them straight on.
 
     Attributes:
         object_id: 0-based id.
-        pose: (4, 4) T_camera_object.
-        points: (Np, 3) float32 grasp points in the camera frame [m].
-        scores: (Np, 300, 12, 4) float32 mu as labelled (-1 invalid); views are in the *object*
-            frame, so the loss rotates them with ``pose`` (GSNet's process_grasp_labels).
+        points: (Np, 3) float32 grasp points in the *object* frame [m].
+        scores: (Np, 300, 12, 4) float32 mu as labelled (-1 invalid; views in the object frame).
         widths: (Np, 300, 12, 4) float32 [m].
-        collision_free: (Np, 300, 12, 4) bool, neither self nor scene collision.
+        pose: (4, 4) T_camera_object (this sample's camera).
+        collision: (Np, 300, 12, 4) bool, self or scene collision.
     """
 
     object_id: int
-    pose: NDArray[np.float64]
     points: NDArray[np.float32]
     scores: NDArray[np.float32]
     widths: NDArray[np.float32]
-    collision_free: NDArray[np.bool_]
+    pose: NDArray[np.float64]
+    collision: NDArray[np.bool_]
+
+    @property
+    def points_camera(self) -> NDArray[np.float64]:
+        """(Np, 3) grasp points in the camera frame [m]."""
+        return transform_points(self.pose, self.points)
 
 
 @dataclass(frozen=True)
@@ -526,10 +531,10 @@ class GraspNetReader:
             scene_collision = collisions[scene_objects.index(obj)]
             _require(self.layout.path("collision_label", scene=scene), scene_collision.shape == label.scores.shape,
                      f"object {obj}: collision shape {scene_collision.shape} != label shape {label.scores.shape}")
-            collision_free = ~(label.collision | scene_collision)
+            collision = label.collision | scene_collision
             grasp_points = transform_points(pose, label.points)
             # the best approach of the nearest grasp point, from all of the object's points
-            view, valid = best_views(label.scores, ~collision_free, cfg.approach_mu_max)
+            view, valid = best_views(label.scores, collision, cfg.approach_mu_max)
             _, nearest = cKDTree(grasp_points).query(points[on_obj], k=1)
             approach[on_obj] = (-self._views[view[nearest]]) @ pose[:3, :3].T
             has_approach[on_obj] = valid[nearest]
@@ -537,8 +542,8 @@ class GraspNetReader:
             keep = cfg.grasp_points_per_object or min(max(n // 4, 300), n)
             sel = np.sort(rng.choice(n, min(keep, n), replace=False))
             grasps.append(ObjectGrasps(
-                object_id=int(obj), pose=pose, points=grasp_points[sel].astype(np.float32),
-                scores=label.scores[sel], widths=label.widths[sel], collision_free=collision_free[sel],
+                object_id=int(obj), points=label.points[sel], scores=label.scores[sel], widths=label.widths[sel],
+                pose=pose, collision=collision[sel],
             ))
         approach[~has_approach] = 0.0
         return grasps, approach, has_approach

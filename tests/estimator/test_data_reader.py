@@ -166,9 +166,11 @@ def test_frame_sample_carries_labels_in_the_camera_frame():
     for og in s.grasps:
         k = list(s.object_ids).index(og.object_id)
         label = reader.grasp_label(og.object_id)
-        assert og.scores.shape == og.widths.shape == og.collision_free.shape == (len(og.points), 300, 12, 4)
+        assert og.scores.shape == og.widths.shape == og.collision.shape == (len(og.points), 300, 12, 4)
         assert len(og.points) == len(label.points)  # Np < 300: all points kept (GSNet rule)
-        np.testing.assert_allclose(og.points, transform_points(s.object_poses[k], label.points), atol=1e-5)
+        np.testing.assert_array_equal(og.points, label.points)
+        np.testing.assert_allclose(og.points_camera, transform_points(s.object_poses[k], label.points))
+        assert og.collision[~label.collision].mean() > 0.5  # scene collisions (table, neighbours) added
     approach = s.best_approach[s.has_approach]
     np.testing.assert_allclose(np.linalg.norm(approach, axis=1), 1.0, atol=1e-5)
     again = reader.frame_sample(0, 3, cfg, np.random.default_rng(0))

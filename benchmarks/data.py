@@ -1,0 +1,113 @@
+"""Data benchmark: dataset generation throughput (scenes/hour) and evaluator throughput (frames/s).
+
+Run::
+
+    .venv/bin/python benchmarks/data.py                   # mini preset (seconds)
+    .venv/bin/python benchmarks/data.py --cpu-shards 8     # also shard 0/8 of the cpu preset
+
+The generator is timed on the ``mini`` preset and, with ``--cpu-shards N``, on shard 0/N of the
+``cpu`` preset (scenes with id % N == 0 and every object they need, ``--workers`` processes),
+extrapolated to the whole preset as N x the shard time: an upper bound, since the shards share
+most object labels, which only the first shard computes.  The evaluator is timed on the mini
+frames with a dump of ground-truth grasps (the graspnetAPI protocol, 1 process); as a same-run
+reference it also times the frames' ``GraspNetReader.frame`` loads, the floor any evaluator pays.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+# Run as a script: its own folder gives _results, the repository root gives the packages.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from _results import write_section  # noqa: E402
+
+from estimator.data.reader import GraspNetReader  # noqa: E402
+from estimator.evaluate import dump_path, evaluate_scenes  # noqa: E402
+from estimator.geometry import generate_views, viewpoint_to_rotation  # noqa: E402
+from estimator.grasp import GraspSet  # noqa: E402
+from estimator.synthetic.datagen import generate, load_preset  # noqa: E402
+
+
+def _size_mb(root: Path) -> float:
+    return sum(p.stat().st_size for p in root.rglob("*") if p.is_file()) / 1e6
+
+
+def _gt_dump(reader: GraspNetReader, out: Path) -> int:
+    """Dump the 100 lowest-mu collision-free labelled grasps per object of every frame."""
+    views = generate_views()
+    frames = 0
+    for scene in reader.scene_ids():
+        ids = list(reader.object_ids(scene))
+        coll = reader.collision_labels(scene)
+        for ann in reader.ann_ids(scene):
+            meta = reader.meta(scene, ann)
+            sets = []
+            for obj, T in zip(meta.object_ids, meta.poses):
+                label = reader.grasp_label(int(obj))
+                ok = (label.scores > 0) & ~coll[ids.index(obj)]
+                cells = np.argwhere(ok)[np.argsort(label.scores[ok], kind="stable")[:100]]
+                off = label.offsets[tuple(cells.T)]
+                g = GraspSet.create(score=1.1 - label.scores[tuple(cells.T)], width=off[:, 2], depth=off[:, 1],
+                                    rotation=viewpoint_to_rotation(-views[cells[:, 1]], off[:, 0]),
+                                    translation=label.points[cells[:, 0]])
+                sets.append(g.transformed(T))
+            path = dump_path(out, scene, "realsense", ann)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            np.save(path, GraspSet.concatenate(sets).to_array())
+            frames += 1
+    return frames
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--cpu-shards", type=int, default=0, help="also time shard 0/N of the cpu preset")
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    lines = []
+    with tempfile.TemporaryDirectory(prefix="bench-data-") as tmp:
+        tmp = Path(tmp)
+        mini = load_preset("mini")
+        start = time.perf_counter()
+        generate(tmp / "mini", mini, workers=1)
+        dt = time.perf_counter() - start
+        lines.append(f"- datagen mini: {mini.num_scenes} scenes x {mini.views.count} views in {dt:.1f} s "
+                     f"= {3600 * mini.num_scenes / dt:.0f} scenes/hour (1 process, {_size_mb(tmp / 'mini'):.1f} MB)")
+        reader = GraspNetReader(tmp / "mini")
+        n = _gt_dump(reader, tmp / "dump")
+        start = time.perf_counter()
+        frames = evaluate_scenes(tmp / "dump", tmp / "mini", reader.scene_ids())
+        dt_eval = time.perf_counter() - start
+        start = time.perf_counter()
+        for scene in reader.scene_ids():
+            for ann in reader.ann_ids(scene):
+                reader.frame(scene, ann)
+        dt_load = time.perf_counter() - start
+        lines.append(f"- grasp-eval: {n} frames in {dt_eval:.2f} s = {n / dt_eval:.2f} frames/s (1 process, "
+                     f"{np.mean([f.n_evaluated for f in frames]):.0f} grasps evaluated per frame); reference "
+                     f"frame loading {n / dt_load:.0f} frames/s, ratio eval/load time {dt_eval / dt_load:.0f}x")
+        if args.cpu_shards:
+            cpu = load_preset("cpu")
+            start = time.perf_counter()
+            done = generate(tmp / "cpu", cpu, workers=args.workers, shard=(0, args.cpu_shards))
+            dt = time.perf_counter() - start
+            size = _size_mb(tmp / "cpu")
+            lines.append(f"- datagen cpu shard 0/{args.cpu_shards}: {len(done)} scenes x {cpu.views.count} views "
+                         f"({len(list((tmp / 'cpu' / 'grasp_label').glob('*.npz')))} objects labelled) in "
+                         f"{dt / 60:.1f} min with {args.workers} workers = {3600 * len(done) / dt:.0f} scenes/hour, "
+                         f"{size:.0f} MB")
+            lines.append(f"- cpu preset extrapolated (x{args.cpu_shards}, an upper bound): "
+                         f"{args.cpu_shards * dt / 3600:.2f} h, ~{args.cpu_shards * size / 1e3:.1f} GB "
+                         f"({cpu.num_scenes} scenes x {cpu.views.count} views)")
+    print("\n".join(lines))
+    write_section("data", lines)
+
+
+if __name__ == "__main__":
+    main()
