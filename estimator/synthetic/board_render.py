@@ -57,7 +57,7 @@ def render_plane_texture(
     *,
     background_color: ArrayLike | None = None,
     background_depth_m: ArrayLike | None = None,
-    occlusion_margin_m: float = 0.01,
+    occlusion_margin_m: float = 0.03,
     blur_sigma_px: float = 0.0,
     noise_std: float = 0.0,
     supersample: int = 2,
@@ -73,7 +73,9 @@ def render_plane_texture(
         background_color: (H, W, 3) uint8 RGB behind the plane; mid grey when None.
         background_depth_m: (H, W) depth of the background [m], 0 = nothing (infinitely far); None = all 0.
         occlusion_margin_m: the background hides the plane only where it is nearer by more than this [m], so
-            the depth noise of a background render does not punch holes into a board lying on its table.
+            the depth noise of a background render does not punch holes into a board lying on its table (a
+            D435-like per-frame depth scale error alone reaches 1.5 cm at 0.5 m).  Pass the noise-free
+            background depth for an exact test.
         blur_sigma_px: Gaussian blur of the final colour image (defocus / optics) [px]; 0 = none.
         noise_std: standard deviation of additive Gaussian colour noise [grey levels]; needs ``rng`` when > 0.
         supersample: colour samples per pixel along each axis (anti-aliasing), >= 1.
