@@ -2,8 +2,8 @@
 
 Layers: ``board`` (spec, print) -> ``detection`` (corners, PnP) -> ``poses`` (pose set, planning) ->
 ``solve`` (all OpenCV methods, residuals) -> ``io`` (atomic result YAML, capture folders) ->
-``procedure`` (run with devices, offline re-solve) -> ``cli`` (``hand-eye-calibrate``); ``mock`` is a
-simulated rig with a known camera mount.
+``procedure`` (run with devices, offline re-solve) -> ``cli`` (``hand-eye-calibrate``); ``mock`` puts the
+board into the app's mock world, whose true camera mount differs from the configured one.
 
 Example:
     >>> from calibration.procedure import solve_capture                   # doctest: +SKIP
