@@ -128,7 +128,7 @@ def apply_depth_noise(
         coarse = rng.normal(0.0, config.gp_sigma_m, size=(max(1, h // f), max(1, w // f))).astype(np.float32)
         out += cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC)
     if config.subpixel_rms > 0:
-        out += (config.stereo_sigma_m(z) * rng.standard_normal(z.shape)).astype(np.float32)
+        out += config.stereo_sigma_m(z).astype(np.float32) * rng.standard_normal(z.shape, dtype=np.float32)
     if config.edge_dropout_probability > 0:
         edge = _edge_mask(z, config.edge_threshold_m, config.edge_width_px)
         valid &= ~(edge & (rng.random(z.shape, dtype=np.float32) < config.edge_dropout_probability))

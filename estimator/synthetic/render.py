@@ -23,6 +23,7 @@ import open3d as o3d
 from numpy.typing import ArrayLike, NDArray
 
 from estimator.config import check
+from estimator.geometry import invert
 
 __all__ = [
     "BACKGROUND_ID",
@@ -221,10 +222,13 @@ def cast_camera(
     if occupancy[0] > 0:
         raise CameraInsideObjectError(f"camera origin {np.round(origin, 4).tolist()} is inside an object or the table")
     dirs_cam = camera.ray_directions()
-    rays = np.empty((camera.height, camera.width, 6), dtype=np.float32)
-    rays[..., :3] = origin
-    np.matmul(dirs_cam, R.T, out=rays[..., 3:])
-    hit = scene.cast_rays(o3d.core.Tensor(rays))
+    # Open3D puts pixel centres at (u + 0.5, v + 0.5): shifting the principal point by half a pixel
+    # gives exactly the OpenCV rays of the module docstring (checked in the tests), built in C++.
+    K = camera.K
+    K[:2, 2] += 0.5
+    rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
+        o3d.core.Tensor(K), o3d.core.Tensor(invert(T_table_camera)), camera.width, camera.height)
+    hit = scene.cast_rays(rays)
     depth = hit["t_hit"].numpy()
     valid = np.isfinite(depth)
     if valid.any() and float(depth[valid].min()) < 1e-4:

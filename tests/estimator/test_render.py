@@ -81,6 +81,23 @@ def test_object_projects_with_the_pinhole_model(library):
     np.testing.assert_allclose(p_table, [0.1, 0.05, 0.05], atol=0.004)  # within a pixel footprint
 
 
+def test_pixel_centres_follow_opencv(library):
+    # A 5 cm cube's top face seen from above, its edges 0.75 px outside pixel centres u0-1 / u0+10 (and rows
+    # likewise): with OpenCV centres at integer pixels it covers exactly columns u0..u0+10 and rows
+    # v0..v0+10; a half-pixel convention error (Open3D's u + 0.5) would shift one edge by a column.
+    depth = 5.0 / 11.5  # the cube spans 11.5 px at fx = fy = 100
+    u0, v0 = 90, 40
+    xc = (u0 - SMALL.cx - 0.75) * depth / SMALL.fx + 0.025
+    yc = (SMALL.cy - v0 + 0.75) * depth / SMALL.fy - 0.025  # image v grows toward table -y
+    world = World(library)
+    world.add_object(CUBE, resting(0.05, x=xc, y=yc))
+    frame = world.render(down_camera(depth + 0.05), SMALL)
+    mask = (frame.object_id == CUBE) & (np.abs(frame.depth_m - depth) < 1e-5)  # the top face (sides show too)
+    cols, rows = np.nonzero(mask.any(axis=0))[0], np.nonzero(mask.any(axis=1))[0]
+    assert (cols.min(), cols.max()) == (u0, u0 + 10)
+    assert (rows.min(), rows.max()) == (v0, v0 + 10)
+
+
 def test_background_label_and_graspnet_label(library):
     world = World(library)
     world.add_object(CUBE, resting(0.05))
