@@ -114,7 +114,11 @@ class Scene:
 
     def __post_init__(self) -> None:
         ids = np.asarray(self.object_ids, dtype=np.int64).reshape(-1)
-        poses = np.asarray(self.poses, dtype=np.float64).reshape(len(ids), 4, 4)
+        poses = np.asarray(self.poses, dtype=np.float64)
+        if poses.size != 16 * len(ids):
+            raise ValueError(f"scene has {len(ids)} object ids but poses of shape {poses.shape}, "
+                             f"expected ({len(ids)}, 4, 4)")
+        poses = poses.reshape(len(ids), 4, 4)
         if len(set(ids.tolist())) != len(ids):
             raise ValueError(f"scene object ids must be distinct, got {ids.tolist()}")
         object.__setattr__(self, "object_ids", ids)

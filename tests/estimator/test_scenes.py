@@ -127,6 +127,8 @@ def test_scene_errors(library):
         SceneConfig(num_objects=0)
     with pytest.raises(ValueError, match="distinct"):
         Scene(0, "packed", np.array([1, 1]), np.stack([np.eye(4)] * 2))
+    with pytest.raises(ValueError, match="expected \\(2, 4, 4\\)"):
+        Scene(0, "packed", np.array([1, 2]), np.eye(4))
 
 
 def test_scene_configs_load():
