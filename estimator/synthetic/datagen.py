@@ -13,24 +13,35 @@ What is written (paths: :mod:`estimator.data.layout`):
 
 Grasp labels (per object, object frame): ``points`` (Np, 3) are farthest-point samples of the
 surface; for each point, view (the 300 GraspNet views, approach = -view), in-plane angle
-(k * 15 deg) and depth (0.01 .. 0.04 m) the gripper (``configs/gripper/graspnet_eval.yaml``)
-is closed from its full opening along its y axis at the finger tips (t + depth * approach, as the
-evaluator searches contacts): ``offsets[..., 2]`` = contact distance + 2 * ``width_margin_m``,
-``scores`` = the smallest force-closure mu on the grid 0.1 .. 1.2 (shared analysis), -1 when
-the fingers find no two contacts, the width exceeds the opening or no mu works; ``collision`` =
-the gripper at that width collides with the object itself.  Coarse presets compute only every
-``view_stride``-th view; the other views are stored in the full (Np, 300, 12, 4) shape with
-score -1 (invalid), width 0 and collision True, so every consumer treats them as "no grasp".
+(k * 15 deg) and depth (0.01 .. 0.04 m) the gripper (``configs/gripper/graspnet_eval.yaml``) is
+closed from its full opening along its y axis on the finger-tip line x = depth (Dex-Net's line of
+action, which the evaluator uses too), with the shared analysis:
 
-Scene collision labels (per scene object, same shape) mark grasps that collide with the object
-itself, the other objects or the table; they are evaluated only where the object label is a
-valid, self-collision-free grasp (every consumer ANDs with ``scores > 0``) and copy the
-self-collision elsewhere.
+* ``offsets[..., 2]`` (width): twice the distance from the grasp axis to the farther contact,
+  plus ``width_margin_m`` on each side (the opening is symmetric about the grasp point); 0 where
+  a finger touches nothing;
+* ``scores``: the smallest force-closure mu on the grid 0.1 .. 1.2 at that width, -1 when the
+  fingers find no two contacts, the width exceeds the opening or no mu works;
+* ``collision``: the gripper at that width collides with the object itself.  It is evaluated
+  where the grasp has force closure and is True elsewhere (no grasp either way).
 
-Resumable and shardable: every file is written to ``.NAME.part`` and renamed; existing files are
-kept, so a killed run restarts where it stopped.  Object labels are computed once (the first
-shard that needs one writes it; labels are deterministic, so two shards racing on one object
-write identical files).  Randomness is seeded per scene and per view from the preset seed.
+Coarse presets compute only every ``view_stride``-th view; the others are stored in the full
+(Np, 300, 12, 4) shape as invalid (score -1, width 0, collision True).
+
+Scene collision labels (per scene object, same shape, ``arr_i`` in ``object_id_list.txt``
+order) mark grasps colliding with anything in the scene: the object itself, the other objects or
+the table (z < 0).  They are evaluated where the label is a valid, self-collision-free grasp and
+are True elsewhere, so self collision is contained in them (every consumer, GSNet's graspness
+and label code, graspnetAPI's loadGrasp, ANDs them with ``scores > 0``).
+
+Label images mark only pixels with a depth return: GraspNet's workspace mask takes the box of
+all foreground pixels, and one without depth projects to the camera origin.
+
+Resumable and shardable: every file is written to ``.NAME.PID.part`` and renamed; existing files
+are kept, so a killed run restarts where it stopped (removing the temp files of dead writers).
+Object labels are computed once (the first shard that needs one writes it; labels are
+deterministic, so two shards racing on one object write identical files).  Randomness is seeded
+per scene and per view from the preset seed.
 
 Example:
     grasp-datagen --out data/mini --preset mini --workers 2
@@ -217,9 +228,9 @@ PART_SUFFIX = ".part"
 
 
 def _atomic(path: Path, write: Callable[[IO[bytes]], None]) -> None:
-    """Write through ``write(file)`` into ``.NAME.part`` next to ``path``, then rename."""
+    """Write through ``write(file)`` into ``.NAME.PID.part`` next to ``path``, then rename."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}{PART_SUFFIX}")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}{PART_SUFFIX}")
     with tmp.open("wb") as fh:
         write(fh)
     os.replace(tmp, path)
@@ -538,8 +549,7 @@ def _render_views(out: Path, cfg: DatagenConfig, scene_id: int, scene: Scene) ->
         T_cam_objects = invert(T_table_cam) @ scene.poses
         _write_png(layout.path("rgb", scene=scene_id, ann=ann), cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
         _write_png(layout.path("depth", scene=scene_id, ann=ann), frame.depth_mm)
-        # Only pixels with a depth return are labelled: GraspNet's workspace mask takes the box of
-        # all foreground pixels, and one without depth projects to the camera origin.
+        # only pixels with a depth return are labelled (module docstring)
         label = np.where(frame.depth_mm > 0, frame.graspnet_label(), 0).astype(np.uint8)
         _write_png(layout.path("label", scene=scene_id, ann=ann), label)
         _write_meta(layout.path("meta", scene=scene_id, ann=ann), ids, T_cam_objects, K)
@@ -571,12 +581,26 @@ def _npz_dict(path: Path) -> dict[str, NDArray]:
         return {k: data[k] for k in data.files}
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def _remove_partial(out: Path) -> int:
-    """Delete temp files a killed run left behind; returns how many."""
-    parts = list(out.rglob(f".*{PART_SUFFIX}")) if out.exists() else []
-    for p in parts:
-        p.unlink()
-    return len(parts)
+    """Delete temp files that killed runs left behind (not those of live writers, e.g. other
+    shards); returns how many."""
+    removed = 0
+    for p in out.rglob(f".*{PART_SUFFIX}") if out.exists() else []:
+        pid = p.name[: -len(PART_SUFFIX)].rsplit(".", 1)[-1]
+        if not (pid.isdigit() and _alive(int(pid))):
+            p.unlink(missing_ok=True)
+            removed += 1
+    return removed
 
 
 def _run(jobs: list, fn: Callable, workers: int, desc: str) -> None:

@@ -1,6 +1,7 @@
 """grasp-datagen: the mini preset in the GraspNet layout, labels, resumability, shards."""
 
 import filecmp
+import os
 import shutil
 
 import numpy as np
@@ -99,10 +100,12 @@ def test_resume_restores_missing_files_identically_and_clears_partials(tmp_path)
             layout.path("collision_label", scene=1), layout.path("graspness", scene=0, ann=1)]
     for p in gone:
         p.unlink()
-    partial = layout.path("rgb", scene=0, ann=0).with_name(".0000.png.part")
+    partial = layout.path("rgb", scene=0, ann=0).with_name(".0000.png.999999999.part")  # a dead writer's
     partial.write_bytes(b"half a file")
+    live = layout.path("rgb", scene=0, ann=0).with_name(f".0000.png.{os.getpid()}.part")  # a live one's
+    live.write_bytes(b"being written")
     generate(copy, load_preset("mini"))
-    assert not partial.exists()
+    assert not partial.exists() and live.exists()
     for p in gone:
         original = mini_root() / p.relative_to(copy)
         if p.suffix == ".npz":  # zip members carry timestamps; compare the arrays
@@ -130,3 +133,13 @@ def test_presets_load_and_their_splits_partition_the_scenes():
         cfg = load_preset(name)
         covered = sorted(s for n, (a, b) in cfg.splits.items() if n != "test" for s in range(a, b + 1))
         assert covered == list(range(cfg.num_scenes)), name
+
+
+def test_graspness_only_mode_rewrites_missing_graspness(tmp_path):
+    copy = tmp_path / "mini"
+    shutil.copytree(mini_root(), copy)
+    layout = GraspNetLayout(copy)
+    target = layout.path("graspness", scene=1, ann=3)
+    target.unlink()
+    assert main(["--out", str(copy), "--graspness-only"]) == 0
+    np.testing.assert_array_equal(np.load(target), np.load(mini_root() / target.relative_to(copy)))
