@@ -53,6 +53,7 @@ __all__ = [
     "FingerContacts",
     "GraspAnalysis",
     "analyze",
+    "any_point_in_boxes",
     "close_fingers",
     "force_closure_mu",
     "gripper_boxes",
@@ -64,7 +65,7 @@ __all__ = [
 
 BOX_LEFT, BOX_RIGHT, BOX_PALM, BOX_CORRIDOR, BOX_INNER = range(5)
 BOX_NAMES = ("left_finger", "right_finger", "palm", "corridor", "inner")
-_COLLISION_BOXES = (BOX_LEFT, BOX_RIGHT, BOX_PALM, BOX_CORRIDOR)
+_COLLISION_BOXES = (BOX_PALM, BOX_LEFT, BOX_RIGHT, BOX_CORRIDOR)  # palm first: it hits most often
 _CELL_M = 0.01  # points_in_boxes: box cell side (small cells = few candidate points per cell)
 _MAX_CENTRES = 200_000  # points_in_boxes: cell centres per chunk (memory bound)
 
@@ -154,6 +155,49 @@ def gripper_boxes(gripper: GripperConfig, width: ArrayLike, depth: ArrayLike) ->
     return np.stack([lo, hi], axis=2)
 
 
+def _box_cells(
+    lo: NDArray[np.float64], hi: NDArray[np.float64], R: NDArray[np.float64], t: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """Split k boxes (lo, hi (k, 3) in grasp frames R, t) into C cells of side <= ``_CELL_M`` each.
+
+    Returns cell centres in the scene frame (k, C, 3), cell half sizes (k, 3) and the ball radius
+    (largest half cell diagonal) that covers every cell.
+    """
+    dims = hi - lo
+    ncell = np.maximum(np.ceil(dims.max(axis=0) / _CELL_M - 1e-9), 1).astype(np.int64)  # shared per axis
+    grid = np.stack(np.meshgrid(*(np.arange(k) for k in ncell), indexing="ij"), axis=-1).reshape(-1, 3)
+    half = 0.5 * dims / ncell
+    centre_g = lo[:, None, :] + (2 * grid[None] + 1) * half[:, None, :]
+    centre_w = t[:, None, :] + np.einsum("kij,kcj->kci", R, centre_g)
+    return centre_w, half, float(np.linalg.norm(half, axis=1).max()) * (1 + 1e-9)
+
+
+def _cell_hits(
+    tree: cKDTree, points: NDArray[np.float64], centres: NDArray[np.float64], owner: NDArray[np.int64],
+    R: NDArray[np.float64], half: NDArray[np.float64], radius: float,
+) -> NDArray[np.int64]:
+    """Owner (grasp index) of every (point, cell) pair with the point strictly inside the cell.
+
+    ``centres`` (M, 3) are cell centres in the scene frame, ``owner`` (M,) their grasp indices into
+    ``R`` (rotations) and ``half`` (cell half sizes).
+    """
+    pairs = tree.sparse_distance_matrix(cKDTree(centres), radius, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.zeros(0, dtype=np.int64)
+    g = owner[pairs["j"]]
+    q = np.einsum("nji,nj->ni", R[g], points[pairs["i"]] - centres[pairs["j"]])  # R^T d, from the cell centre
+    return g[np.all(np.abs(q) < half[g], axis=1)]
+
+
+def _chunks(todo: NDArray[np.int64], lo: NDArray[np.float64], hi: NDArray[np.float64]) -> list[NDArray[np.int64]]:
+    """Split grasp indices so each chunk has at most ~``_MAX_CENTRES`` box cells (memory bound)."""
+    if len(todo) == 0:
+        return []
+    cells = int(np.prod(np.maximum(np.ceil((hi[todo] - lo[todo]).max(axis=0) / _CELL_M - 1e-9), 1)))
+    step = max(1, _MAX_CENTRES // cells)
+    return [todo[i:i + step] for i in range(0, len(todo), step)]
+
+
 def points_in_boxes(
     points: NDArray[np.float64],
     R: NDArray[np.float64],
@@ -183,27 +227,50 @@ def points_in_boxes(
     for b in range(nb):
         lo, hi = boxes[:, b, 0], boxes[:, b, 1]
         todo = np.flatnonzero(np.all(hi > lo, axis=1))
-        if len(todo) == 0:
-            continue
-        dims = hi[todo] - lo[todo]
-        ncell = np.maximum(np.ceil(dims.max(axis=0) / _CELL_M - 1e-9), 1).astype(np.int64)  # shared per axis
-        grid = np.stack(np.meshgrid(*(np.arange(k) for k in ncell), indexing="ij"), axis=-1).reshape(-1, 3)
-        radius = 0.5 * float(np.linalg.norm(dims / ncell, axis=1).max()) * (1 + 1e-9)
-        chunk = max(1, _MAX_CENTRES // len(grid))
-        for start in range(0, len(todo), chunk):
-            idx = todo[start:start + chunk]
-            half = 0.5 * (hi[idx] - lo[idx]) / ncell  # (k, 3) cell half size per grasp
-            centre_g = lo[idx, None, :] + (2 * grid[None] + 1) * half[:, None, :]
-            centre_w = (t[idx, None, :] + np.einsum("kij,kcj->kci", R[idx], centre_g)).reshape(-1, 3)
-            pairs = tree.sparse_distance_matrix(cKDTree(centre_w), radius, output_type="ndarray")
-            if len(pairs) == 0:
-                continue
-            owner = pairs["j"] // len(grid)
-            d = points[pairs["i"]] - centre_w[pairs["j"]]
-            q = np.einsum("nji,nj->ni", R[idx[owner]], d)  # R^T d: offset from the cell centre, grasp axes
-            inside = np.all(np.abs(q) < half[owner], axis=1)
-            counts[idx, b] += np.bincount(owner[inside], minlength=len(idx))
+        for idx in _chunks(todo, lo, hi):
+            centres, half, radius = _box_cells(lo[idx], hi[idx], R[idx], t[idx])
+            owner = np.repeat(np.arange(len(idx)), centres.shape[1])
+            hits = _cell_hits(tree, points, centres.reshape(-1, 3), owner, R[idx], half, radius)
+            counts[idx, b] += np.bincount(hits, minlength=len(idx))
     return counts
+
+
+def any_point_in_boxes(
+    points: NDArray[np.float64],
+    R: NDArray[np.float64],
+    t: NDArray[np.float64],
+    boxes: NDArray[np.float64],
+    tree: cKDTree | None = None,
+) -> NDArray[np.bool_]:
+    """(N,) True where any point lies strictly inside any of the grasp's boxes (same geometry as
+    :func:`points_in_boxes`, faster): each cell's nearest point decides most cells (none within the
+    ball: empty; inside the cell: hit) and only the rest go through the ball query; grasps already
+    hit are skipped for the remaining boxes.
+    """
+    n, nb = boxes.shape[:2]
+    hit = np.zeros(n, dtype=bool)
+    if n == 0 or len(points) == 0:
+        return hit
+    tree = cKDTree(points) if tree is None else tree
+    for b in range(nb):
+        lo, hi = boxes[:, b, 0], boxes[:, b, 1]
+        todo = np.flatnonzero(np.all(hi > lo, axis=1) & ~hit)
+        for idx in _chunks(todo, lo, hi):
+            centres, half, radius = _box_cells(lo[idx], hi[idx], R[idx], t[idx])
+            centres = centres.reshape(-1, 3)
+            owner = np.repeat(np.arange(len(idx)), len(centres) // len(idx))
+            dist, nearest = tree.query(centres, distance_upper_bound=radius, workers=-1)
+            near = np.flatnonzero(np.isfinite(dist))
+            g = owner[near]
+            q = np.einsum("nji,nj->ni", R[idx][g], points[nearest[near]] - centres[near])
+            inside = np.all(np.abs(q) < half[g], axis=1)
+            done = np.zeros(len(idx), dtype=bool)
+            done[g[inside]] = True
+            open_cells = near[~inside & ~done[g]]
+            if len(open_cells):
+                done[_cell_hits(tree, points, centres[open_cells], owner[open_cells], R[idx], half, radius)] = True
+            hit[idx] |= done
+    return hit
 
 
 # --------------------------------------------------------------------------- scene
@@ -448,7 +515,7 @@ def _collision(
     scene: AnalysisScene, R: NDArray[np.float64], t: NDArray[np.float64], boxes: NDArray[np.float64]
 ) -> NDArray[np.bool_]:
     b = boxes[:, list(_COLLISION_BOXES)]
-    hit = (points_in_boxes(scene.points, R, t, b, scene.tree) > 0).any(axis=1)
+    hit = any_point_in_boxes(scene.points, R, t, b, scene.tree)
     lo, hi = b[:, :, 0], b[:, :, 1]
     solid = np.all(hi > lo, axis=-1)
     centres = t[:, None, :] + np.einsum("nij,nbj->nbi", R, 0.5 * (lo + hi))
@@ -512,9 +579,11 @@ def graspnet_collision(
     """
     R, t, w, d = _grasp_arrays(R, t, width, depth)
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    counts = points_in_boxes(p, R, t, gripper_boxes(gripper, w, d))
-    collision = (counts[:, list(_COLLISION_BOXES)] > 0).any(axis=1)
-    return collision, counts[:, BOX_INNER] < empty_thresh
+    boxes = gripper_boxes(gripper, w, d)
+    tree = cKDTree(p)
+    collision = any_point_in_boxes(p, R, t, boxes[:, list(_COLLISION_BOXES)], tree)
+    inner = points_in_boxes(p, R, t, boxes[:, [BOX_INNER]], tree)[:, 0]
+    return collision, inner < empty_thresh
 
 
 def table_grid_points(

@@ -19,6 +19,7 @@ from estimator.analysis import (
     AnalysisConfig,
     AnalysisScene,
     analyze,
+    any_point_in_boxes,
     graspnet_collision,
     gripper_boxes,
     min_friction,
@@ -184,6 +185,11 @@ def test_points_in_boxes_matches_brute_force(monkeypatch):
     brute = np.all((local[:, None] > lo[:, :, None]) & (local[:, None] < hi[:, :, None]), axis=-1).sum(-1)
     assert counts.tolist() == brute.tolist()
     assert counts.sum() > 100  # the test exercised real hits
+    few = points[:60]  # sparse enough that some grasps hit nothing
+    hit = any_point_in_boxes(few, R, t, boxes)
+    brute_few = np.all((local[:, None, :60] > lo[:, :, None]) & (local[:, None, :60] < hi[:, :, None]), axis=-1)
+    assert hit.tolist() == brute_few.any(axis=(1, 2)).tolist()
+    assert 10 < hit.sum() < n - 10
 
 
 def test_graspnet_collision_on_points():
