@@ -77,9 +77,9 @@ class BasicBlock(nn.Module):
         )
 
     def forward(self, x: SparseTensor) -> SparseTensor:
-        out = self.norm2(self.conv2(relu(self.norm1(self.conv1(x)))))
+        out = self.norm2(self.conv2(relu(self.norm1(self.conv1(x)), inplace=True)))
         residual = x if self.downsample is None else self.downsample(x)
-        return out.replace(torch.relu(out.feats + residual.feats))
+        return out.replace(torch.relu_(out.feats.add_(residual.feats)))  # out is BN's own output: safe in place
 
 
 class ResUNet14(nn.Module):
@@ -146,15 +146,15 @@ class ResUNet14(nn.Module):
         """x: stride-1 SparseTensor with ``in_channels`` features -> (M, out_channels) on the same coordinates."""
         if x.stride != 1:
             raise ValueError(f"ResUNet14 expects a stride-1 input, got stride {x.stride}")
-        out_p1 = relu(self.bn0(self.conv0p1s1(x)))
-        out_b1p2 = self.block1(relu(self.bn1(self.conv1p1s2(out_p1))))
-        out_b2p4 = self.block2(relu(self.bn2(self.conv2p2s2(out_b1p2))))
-        out_b3p8 = self.block3(relu(self.bn3(self.conv3p4s2(out_b2p4))))
-        out = self.block4(relu(self.bn4(self.conv4p8s2(out_b3p8))))
-        out = self.block5(cat(relu(self.bntr4(self.convtr4p16s2(out))), out_b3p8))
-        out = self.block6(cat(relu(self.bntr5(self.convtr5p8s2(out))), out_b2p4))
-        out = self.block7(cat(relu(self.bntr6(self.convtr6p4s2(out))), out_b1p2))
-        out = self.block8(cat(relu(self.bntr7(self.convtr7p2s2(out))), out_p1))
+        out_p1 = relu(self.bn0(self.conv0p1s1(x)), inplace=True)
+        out_b1p2 = self.block1(relu(self.bn1(self.conv1p1s2(out_p1)), inplace=True))
+        out_b2p4 = self.block2(relu(self.bn2(self.conv2p2s2(out_b1p2)), inplace=True))
+        out_b3p8 = self.block3(relu(self.bn3(self.conv3p4s2(out_b2p4)), inplace=True))
+        out = self.block4(relu(self.bn4(self.conv4p8s2(out_b3p8)), inplace=True))
+        out = self.block5(cat(relu(self.bntr4(self.convtr4p16s2(out)), inplace=True), out_b3p8))
+        out = self.block6(cat(relu(self.bntr5(self.convtr5p8s2(out)), inplace=True), out_b2p4))
+        out = self.block7(cat(relu(self.bntr6(self.convtr6p4s2(out)), inplace=True), out_b1p2))
+        out = self.block8(cat(relu(self.bntr7(self.convtr7p2s2(out)), inplace=True), out_p1))
         return self.final(out)
 
     def forward_points(self, points: Tensor) -> Tensor:

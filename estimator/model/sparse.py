@@ -26,6 +26,7 @@ BATCH_LIMIT = 1 << (63 - 3 * FIELD_BITS)  # batch indices must lie in [0, BATCH_
 COORD_LIMIT = 1 << (FIELD_BITS - 2)  # |grid coordinate| must stay below this; the rest is headroom for offsets
 _HALF = 1 << (FIELD_BITS - 1)
 _MASK = (1 << FIELD_BITS) - 1
+_GROUP_FLOATS = 1 << 20  # gathered rows + products per gather-GEMM-scatter group (4 MB of float32)
 _QUERY_BUDGET = 1 << 23  # neighbour candidates per chunk of query voxels (bounds memory for large clouds)
 
 
@@ -304,31 +305,64 @@ def cat(*tensors: SparseTensor) -> SparseTensor:
     return first.replace(torch.cat([t.feats for t in tensors], dim=1))
 
 
-def relu(x: SparseTensor) -> SparseTensor:
-    """Elementwise ReLU of the features."""
-    return x.replace(torch.relu(x.feats))
+def relu(x: SparseTensor, inplace: bool = False) -> SparseTensor:
+    """Elementwise ReLU of the features; ``inplace`` overwrites ``x.feats`` (for tensors nothing else reads)."""
+    return x.replace(torch.relu_(x.feats) if inplace else torch.relu(x.feats))
 
 
-def _gather_gemm_scatter(src: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
-    """out[out_idx] += src[in_idx] @ weight[k] for every offset k: src (num_in, C_in), weight (K, C_in, C_out)."""
-    num_out, c_out = kmap.num_out, weight.shape[2]
-    if kmap.identity is not None:
-        out = torch.mm(src, weight[kmap.identity])
-    elif kmap.out_once:
-        out = src.new_empty(num_out, c_out)
-    else:
-        out = src.new_zeros(num_out, c_out)
-    start = 0
-    for k, n in enumerate(kmap.counts):
+def _groups(counts: tuple[int, ...], row_floats: int):
+    """Runs of consecutive kernel offsets with about ``_GROUP_FLOATS`` floats of rows each (one offset may exceed it).
+
+    Yields (start, end, [(k, s, e), ...]): the group's pair slice and, per non-empty offset k in it, its slice
+    relative to ``start``. Grouping cuts the number of gather/scatter calls (per-call overhead is large next to
+    small GEMMs, more so when the cores are shared) while a group's rows still fit in cache.
+    """
+    budget = max(1, _GROUP_FLOATS // row_floats)
+    start = end = 0
+    segments: list[tuple[int, int, int]] = []
+    for k, n in enumerate(counts):
         if n == 0:
             continue
-        rows_in, rows_out = kmap.in_idx[start:start + n], kmap.out_idx[start:start + n]
-        start += n
-        product = torch.mm(src.index_select(0, rows_in), weight[k])
+        if segments and end + n - start > budget:
+            yield start, end, segments
+            start, segments = end, []
+        segments.append((k, end - start, end - start + n))
+        end += n
+    if segments:
+        yield start, end, segments
+
+
+def _gather_gemm_scatter(src: Tensor, weight: Tensor, kmap: KernelMap, produce: bool = True,
+                         weight_grad: tuple[Tensor, Tensor] | None = None) -> Tensor | None:
+    """out[out_idx] += src[in_idx] @ weight[k] for every offset k: src (num_in, C_in), weight (K, C_in, C_out).
+
+    Run over the transposed map with src = grad_out and the transposed weight, this is the backward pass for the
+    features; ``weight_grad`` = (feats, grad_weight) then also fills grad_weight[k] = feats[out_idx]^T @
+    src[in_idx] from the same gathered rows. ``produce=False`` skips the output (weight gradient only).
+    """
+    num_out, c_out = kmap.num_out, weight.shape[2]
+    out = None
+    if produce and kmap.identity is not None:
+        out = torch.mm(src, weight[kmap.identity])
+    elif produce:
+        out = src.new_empty(num_out, c_out) if kmap.out_once else src.new_zeros(num_out, c_out)
+    if weight_grad is not None and kmap.identity is not None:
+        torch.mm(weight_grad[0].t(), src, out=weight_grad[1][kmap.identity])
+    for start, end, segments in _groups(kmap.counts, src.shape[1] + c_out):
+        gathered = src.index_select(0, kmap.in_idx[start:end])
+        if weight_grad is not None:
+            partners = weight_grad[0].index_select(0, kmap.out_idx[start:end])
+            for k, s, e in segments:
+                torch.mm(partners[s:e].t(), gathered[s:e], out=weight_grad[1][k])
+        if out is None:
+            continue
+        product = src.new_empty(end - start, c_out)
+        for k, s, e in segments:
+            torch.mm(gathered[s:e], weight[k], out=product[s:e])
         if kmap.out_once:
-            out.index_copy_(0, rows_out, product)
+            out.index_copy_(0, kmap.out_idx[start:end], product)
         else:
-            out.index_add_(0, rows_out, product)
+            out.index_add_(0, kmap.out_idx[start:end], product)
     return out
 
 
@@ -345,22 +379,11 @@ class _SparseConvFunction(torch.autograd.Function):
     @once_differentiable
     def backward(ctx, grad_out: Tensor):
         feats, weight = ctx.saved_tensors
-        kmap: KernelMap = ctx.kmap
-        grad_out = grad_out.contiguous()
         need_feats, need_weight = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
-        grad_feats = _gather_gemm_scatter(grad_out, weight.transpose(1, 2), kmap.transposed()) if need_feats else None
-        grad_weight = None
-        if need_weight:
-            grad_weight = torch.zeros_like(weight)
-            if kmap.identity is not None:
-                torch.mm(feats.t(), grad_out, out=grad_weight[kmap.identity])
-            start = 0
-            for k, n in enumerate(kmap.counts):
-                if n == 0:
-                    continue
-                rows_in, rows_out = kmap.in_idx[start:start + n], kmap.out_idx[start:start + n]
-                start += n
-                torch.mm(feats.index_select(0, rows_in).t(), grad_out.index_select(0, rows_out), out=grad_weight[k])
+        grad_weight = torch.zeros_like(weight) if need_weight else None  # offsets without pairs stay 0
+        grad_feats = _gather_gemm_scatter(grad_out.contiguous(), weight.transpose(1, 2), ctx.kmap.transposed(),
+                                          produce=need_feats,
+                                          weight_grad=(feats, grad_weight) if need_weight else None)
         return grad_feats, grad_weight, None
 
 
