@@ -155,42 +155,59 @@ def gripper_boxes(gripper: GripperConfig, width: ArrayLike, depth: ArrayLike) ->
     return np.stack([lo, hi], axis=2)
 
 
-def _box_cells(
-    lo: NDArray[np.float64], hi: NDArray[np.float64], R: NDArray[np.float64], t: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
-    """Split k boxes (lo, hi (k, 3) in grasp frames R, t) into C cells of side <= ``_CELL_M`` each.
+@dataclass(frozen=True)
+class _Cells:
+    """k boxes of one kind split into C cells each (side <= ``_CELL_M``), for the ball queries."""
 
-    Returns cell centres in the scene frame (k, C, 3), cell half sizes (k, 3) and the ball radius
-    (largest half cell diagonal) that covers every cell.
-    """
+    centres: NDArray[np.float64]  # (k * C, 3) cell centres in the scene frame
+    owner: NDArray[np.int64]  # (k * C,) box (grasp) index of each cell
+    index: NDArray[np.int64]  # (k * C, 3) integer cell coordinates in its box
+    ncell: NDArray[np.int64]  # (3,) cells per axis (shared by the k boxes)
+    size: NDArray[np.float64]  # (k, 3) cell size per box
+    radius: float  # ball radius covering every cell (largest half diagonal)
+
+
+def _box_cells(lo: NDArray[np.float64], hi: NDArray[np.float64], R: NDArray[np.float64],
+               t: NDArray[np.float64]) -> _Cells:
+    """Cells of k boxes (lo, hi (k, 3) in grasp frames R (k, 3, 3), t (k, 3))."""
     dims = hi - lo
-    ncell = np.maximum(np.ceil(dims.max(axis=0) / _CELL_M - 1e-9), 1).astype(np.int64)  # shared per axis
+    ncell = np.maximum(np.ceil(dims.max(axis=0) / _CELL_M - 1e-9), 1).astype(np.int64)
     grid = np.stack(np.meshgrid(*(np.arange(k) for k in ncell), indexing="ij"), axis=-1).reshape(-1, 3)
-    half = 0.5 * dims / ncell
-    centre_g = lo[:, None, :] + (2 * grid[None] + 1) * half[:, None, :]
-    centre_w = t[:, None, :] + np.einsum("kij,kcj->kci", R, centre_g)
-    return centre_w, half, float(np.linalg.norm(half, axis=1).max()) * (1 + 1e-9)
+    size = dims / ncell
+    centre_g = lo[:, None, :] + (grid[None] + 0.5) * size[:, None, :]
+    centres = (t[:, None, :] + np.einsum("kij,kcj->kci", R, centre_g)).reshape(-1, 3)
+    k = len(lo)
+    return _Cells(centres, np.repeat(np.arange(k), len(grid)), np.tile(grid, (k, 1)), ncell, size,
+                  0.5 * float(np.linalg.norm(size, axis=1).max()) * (1 + 1e-9))
 
 
 def _cell_hits(
-    tree: cKDTree, points: NDArray[np.float64], centres: NDArray[np.float64], owner: NDArray[np.int64],
-    R: NDArray[np.float64], half: NDArray[np.float64], radius: float,
+    tree: cKDTree, points: NDArray[np.float64], cells: _Cells, pick: NDArray[np.int64] | None,
+    R: NDArray[np.float64], t: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+    unique: bool,
 ) -> NDArray[np.int64]:
-    """Owner (grasp index) of every (point, cell) pair with the point strictly inside the cell.
+    """Box index of every (point, cell) pair whose point is strictly inside the box.
 
-    ``centres`` (M, 3) are cell centres in the scene frame, ``owner`` (M,) their grasp indices into
-    ``R`` (rotations) and ``half`` (cell half sizes).
+    ``pick`` selects the cells to query (None = all).  Points are compared in the box's grasp
+    frame, q = R^T (p - t), exactly like graspnetAPI; with ``unique`` a pair also needs the point to
+    lie in the cell that found it (cell = floor((q - lo) / size)), so each point counts once per box.
     """
-    pairs = tree.sparse_distance_matrix(cKDTree(centres), radius, output_type="ndarray")
+    centres = cells.centres if pick is None else cells.centres[pick]
+    pairs = tree.sparse_distance_matrix(cKDTree(centres), cells.radius, output_type="ndarray")
     if len(pairs) == 0:
         return np.zeros(0, dtype=np.int64)
-    g = owner[pairs["j"]]
-    q = np.einsum("nji,nj->ni", R[g], points[pairs["i"]] - centres[pairs["j"]])  # R^T d, from the cell centre
-    return g[np.all(np.abs(q) < half[g], axis=1)]
+    j = pairs["j"] if pick is None else pick[pairs["j"]]
+    g = cells.owner[j]
+    q = np.einsum("nji,nj->ni", R[g], points[pairs["i"]] - t[g])
+    inside = np.all((q > lo[g]) & (q < hi[g]), axis=1)
+    if unique:
+        k = np.minimum(np.floor((q - lo[g]) / cells.size[g]).astype(np.int64), cells.ncell - 1)
+        inside &= np.all(k == cells.index[j], axis=1)
+    return g[inside]
 
 
 def _chunks(todo: NDArray[np.int64], lo: NDArray[np.float64], hi: NDArray[np.float64]) -> list[NDArray[np.int64]]:
-    """Split grasp indices so each chunk has at most ~``_MAX_CENTRES`` box cells (memory bound)."""
+    """Split box indices so each chunk has at most ~``_MAX_CENTRES`` cells (memory bound)."""
     if len(todo) == 0:
         return []
     cells = int(np.prod(np.maximum(np.ceil((hi[todo] - lo[todo]).max(axis=0) / _CELL_M - 1e-9), 1)))
@@ -213,11 +230,9 @@ def points_in_boxes(
         boxes: (N, B, 2, 3) lo/hi corners in each grasp frame (e.g. a slice of :func:`gripper_boxes`).
         tree: a ``cKDTree`` of ``points`` to reuse (built if None).
 
-    Each box is split into cells of side at most ``_CELL_M``; candidate points come from a
-    dual-tree ball query around the cell centres (radius = half the cell diagonal) and are tested
-    against their cell, so the work scales with the points near each grasp and each point counts
-    once per box.  (A point exactly on an internal cell face counts for neither cell: a
-    measure-zero event; the box's own faces are strict, as in graspnetAPI.)
+    The test is graspnetAPI's: q = R^T (p - t) strictly between lo and hi.  To avoid N x M work,
+    each box is split into cells of side at most ``_CELL_M``, candidate points come from a dual-tree
+    ball query around the cell centres, and a point counts for the one cell that contains it.
     """
     n, nb = boxes.shape[:2]
     counts = np.zeros((n, nb), dtype=np.int64)
@@ -226,11 +241,9 @@ def points_in_boxes(
     tree = cKDTree(points) if tree is None else tree
     for b in range(nb):
         lo, hi = boxes[:, b, 0], boxes[:, b, 1]
-        todo = np.flatnonzero(np.all(hi > lo, axis=1))
-        for idx in _chunks(todo, lo, hi):
-            centres, half, radius = _box_cells(lo[idx], hi[idx], R[idx], t[idx])
-            owner = np.repeat(np.arange(len(idx)), centres.shape[1])
-            hits = _cell_hits(tree, points, centres.reshape(-1, 3), owner, R[idx], half, radius)
+        for idx in _chunks(np.flatnonzero(np.all(hi > lo, axis=1)), lo, hi):
+            cells = _box_cells(lo[idx], hi[idx], R[idx], t[idx])
+            hits = _cell_hits(tree, points, cells, None, R[idx], t[idx], lo[idx], hi[idx], unique=True)
             counts[idx, b] += np.bincount(hits, minlength=len(idx))
     return counts
 
@@ -242,10 +255,11 @@ def any_point_in_boxes(
     boxes: NDArray[np.float64],
     tree: cKDTree | None = None,
 ) -> NDArray[np.bool_]:
-    """(N,) True where any point lies strictly inside any of the grasp's boxes (same geometry as
-    :func:`points_in_boxes`, faster): each cell's nearest point decides most cells (none within the
-    ball: empty; inside the cell: hit) and only the rest go through the ball query; grasps already
-    hit are skipped for the remaining boxes.
+    """(N,) True where any point lies strictly inside any of the grasp's boxes.
+
+    Same test as :func:`points_in_boxes`, faster: each cell's nearest point decides most cells (none
+    within the cell's ball: nothing there; inside the box: a hit), only the undecided cells go
+    through the ball query, and grasps already hit skip the remaining boxes.
     """
     n, nb = boxes.shape[:2]
     hit = np.zeros(n, dtype=bool)
@@ -254,21 +268,19 @@ def any_point_in_boxes(
     tree = cKDTree(points) if tree is None else tree
     for b in range(nb):
         lo, hi = boxes[:, b, 0], boxes[:, b, 1]
-        todo = np.flatnonzero(np.all(hi > lo, axis=1) & ~hit)
-        for idx in _chunks(todo, lo, hi):
-            centres, half, radius = _box_cells(lo[idx], hi[idx], R[idx], t[idx])
-            centres = centres.reshape(-1, 3)
-            owner = np.repeat(np.arange(len(idx)), len(centres) // len(idx))
-            dist, nearest = tree.query(centres, distance_upper_bound=radius, workers=-1)
+        for idx in _chunks(np.flatnonzero(np.all(hi > lo, axis=1) & ~hit), lo, hi):
+            Rk, tk, lok, hik = R[idx], t[idx], lo[idx], hi[idx]
+            cells = _box_cells(lok, hik, Rk, tk)
+            dist, nearest = tree.query(cells.centres, distance_upper_bound=cells.radius, workers=-1)
             near = np.flatnonzero(np.isfinite(dist))
-            g = owner[near]
-            q = np.einsum("nji,nj->ni", R[idx][g], points[nearest[near]] - centres[near])
-            inside = np.all(np.abs(q) < half[g], axis=1)
+            g = cells.owner[near]
+            q = np.einsum("nji,nj->ni", Rk[g], points[nearest[near]] - tk[g])
+            inside = np.all((q > lok[g]) & (q < hik[g]), axis=1)
             done = np.zeros(len(idx), dtype=bool)
             done[g[inside]] = True
-            open_cells = near[~inside & ~done[g]]
-            if len(open_cells):
-                done[_cell_hits(tree, points, centres[open_cells], owner[open_cells], R[idx], half, radius)] = True
+            undecided = near[~inside & ~done[g]]
+            if len(undecided):
+                done[_cell_hits(tree, points, cells, undecided, Rk, tk, lok, hik, unique=False)] = True
             hit[idx] |= done
     return hit
 

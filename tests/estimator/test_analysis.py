@@ -192,6 +192,19 @@ def test_points_in_boxes_matches_brute_force(monkeypatch):
     assert 10 < hit.sum() < n - 10
 
 
+def test_points_on_internal_cell_faces_count_once():
+    # Grasp-frame points at x = 0 and z = 0 lie on the faces between the cells the boxes are split
+    # into; each must still count exactly once, also after a rotation blurs them by round-off.
+    local = np.array([[0.0, 0.045, 0.0], [0.01, -0.045, 0.0], [0.0, 0.0, 0.0], [-0.025, 0.0, 0.0]])
+    boxes = gripper_boxes(GN, [0.08], [0.02])
+    for R in (np.eye(3), TOP_DOWN_X, frame((0.6, 0.0, -0.8), (0.0, 1.0, 0.0))):
+        t = np.array([0.1, -0.2, 0.3])
+        world = local @ R.T + t
+        counts = points_in_boxes(world, R[None], t[None], boxes)[0]
+        assert counts[[BOX_LEFT, BOX_RIGHT, BOX_PALM, BOX_INNER]].tolist() == [1, 1, 1, 1]
+        assert any_point_in_boxes(world[:1], R[None], t[None], boxes[:, [BOX_RIGHT]]).tolist() == [True]
+
+
 def test_graspnet_collision_on_points():
     box = trimesh.creation.box(extents=(0.04, 0.06, 0.08))
     points, _ = trimesh.sample.sample_surface_even(box, 6000, seed=0)
