@@ -222,13 +222,6 @@ class ObjectModel:
         """True if some caliper width of the object fits an opening of ``max_width_m``."""
         return self.min_width_m <= max_width_m
 
-    @property
-    def upright_pose(self) -> NDArray[np.float64]:
-        """(4, 4) ``T_table_object`` for the shipped orientation resting on z = 0 at (0, 0)."""
-        T = np.eye(4)
-        T[2, 3] = -float(self.simplified.bounds[0, 2])
-        return T
-
 
 @dataclass(frozen=True)
 class ObjectSplit:

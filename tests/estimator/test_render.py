@@ -77,6 +77,8 @@ def test_object_projects_with_the_pinhole_model(library):
     assert 9.1**2 * 0.8 < mask.sum() < 9.1**2 * 1.6 + 4 * 9.1
     assert frame.object_id[int(SMALL.cy), int(SMALL.cx)] == TABLE_ID
     back = depth_to_points(frame.depth_m, SMALL)[vi, ui]
+    np.testing.assert_array_equal(frame.points_camera()[vi, ui], back)
+    np.testing.assert_allclose(world.posed_mesh(CUBE).bounds, [[0.075, 0.025, 0.0], [0.125, 0.075, 0.05]], atol=1e-9)
     p_table = frame.T_table_camera[:3, :3] @ back + frame.T_table_camera[:3, 3]
     np.testing.assert_allclose(p_table, [0.1, 0.05, 0.05], atol=0.004)  # within a pixel footprint
 
