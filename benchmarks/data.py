@@ -4,6 +4,7 @@ Run::
 
     .venv/bin/python benchmarks/data.py                   # mini preset (seconds)
     .venv/bin/python benchmarks/data.py --cpu-shards 8     # also shard 0/8 of the cpu preset
+    .venv/bin/python benchmarks/data.py --cpu-shards 1 --cpu-out data/cpu   # the whole cpu preset, kept
 
 The generator is timed on the ``mini`` preset and, with ``--cpu-shards N``, on shard 0/N of the
 ``cpu`` preset (scenes with id % N == 0 and every object they need, ``--workers`` processes),
@@ -69,7 +70,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--cpu-shards", type=int, default=0, help="also time shard 0/N of the cpu preset")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--cpu-out", type=Path, default=None,
+                        help="keep the cpu shard here (must not exist yet; default: a temp folder)")
     args = parser.parse_args()
+    if args.cpu_out is not None and args.cpu_out.exists():
+        parser.error(f"--cpu-out {args.cpu_out} exists: a resumed run would not measure generation")
     lines = []
     with tempfile.TemporaryDirectory(prefix="bench-data-") as tmp:
         tmp = Path(tmp)
@@ -94,12 +99,13 @@ def main() -> None:
                      f"frame loading {n / dt_load:.0f} frames/s, ratio eval/load time {dt_eval / dt_load:.0f}x")
         if args.cpu_shards:
             cpu = load_preset("cpu")
+            cpu_root = args.cpu_out or tmp / "cpu"
             start = time.perf_counter()
-            done = generate(tmp / "cpu", cpu, workers=args.workers, shard=(0, args.cpu_shards))
+            done = generate(cpu_root, cpu, workers=args.workers, shard=(0, args.cpu_shards))
             dt = time.perf_counter() - start
-            size = _size_mb(tmp / "cpu")
+            size = _size_mb(cpu_root)
             lines.append(f"- datagen cpu shard 0/{args.cpu_shards}: {len(done)} scenes x {cpu.views.count} views "
-                         f"({len(list((tmp / 'cpu' / 'grasp_label').glob('*.npz')))} objects labelled) in "
+                         f"({len(list((cpu_root / 'grasp_label').glob('*.npz')))} objects labelled) in "
                          f"{dt / 60:.1f} min with {args.workers} workers = {3600 * len(done) / dt:.0f} scenes/hour, "
                          f"{size:.0f} MB")
             lines.append(f"- cpu preset extrapolated (x{args.cpu_shards}, an upper bound): "
