@@ -45,15 +45,20 @@ RENDER_GOAL_MS = 40.0
 MU_GOAL_PER_S = 100_000.0
 
 
-def median_time(fn: Callable[[], object], repeats: int) -> float:
-    """Median wall time [s] of ``fn`` over ``repeats`` calls (after one warm-up call)."""
+def median_times(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
+    """Median wall and process-CPU time [s] of ``fn`` over ``repeats`` calls (after one warm-up).
+
+    CPU time (all threads) hardly grows when other processes compete for the cores, so it brackets
+    the wall time of a compute-bound call on an idle machine: CPU / cores <= wall <= CPU.
+    """
     fn()
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+        wall.append(time.perf_counter() - w0)
+        cpu.append(time.process_time() - c0)
+    return float(np.median(wall)), float(np.median(cpu))
 
 
 def bench_render(library: ObjectLibrary) -> list[str]:
@@ -63,23 +68,31 @@ def bench_render(library: ObjectLibrary) -> list[str]:
     T = look_at((0.0, -0.3, 0.45), (0.0, 0.0, 0.03))
     noise = load_noise_config(ROOT / "configs" / "world" / "noise_d435.yaml")
     triangles = sum(len(world.model(i).simplified.faces) for i in world.object_ids)
-    clean = median_time(lambda: world.render(T, camera), 30)
-    noisy = median_time(lambda: world.render(T, camera, noise=noise, rng=0), 30)
+    load = os.getloadavg()[0]
+    clean, clean_cpu = median_times(lambda: world.render(T, camera), 30)
+    noisy, noisy_cpu = median_times(lambda: world.render(T, camera, noise=noise, rng=0), 30)
     # Reference: the bare ray cast of the same rays on the same (already built) scene.
     rc, _ = world._raycasting_scene()
     rays = np.empty((camera.height, camera.width, 6), dtype=np.float32)
     rays[..., :3] = T[:3, 3]
     rays[..., 3:] = camera.ray_directions() @ T[:3, :3].T.astype(np.float32)
     tensor = o3d.core.Tensor(rays)
-    cast = median_time(lambda: rc.cast_rays(tensor), 30)
-    print(f"render 640x480, {len(world)} objects ({triangles} triangles + table): clean {1e3 * clean:.1f} ms, "
-          f"with D435 noise {1e3 * noisy:.1f} ms, bare ray cast {1e3 * cast:.1f} ms")
+    cast, cast_cpu = median_times(lambda: rc.cast_rays(tensor), 30)
+    print(f"render 640x480, {len(world)} objects ({triangles} triangles + table): clean {1e3 * clean:.1f} ms "
+          f"(CPU {1e3 * clean_cpu:.1f} ms), with D435 noise {1e3 * noisy:.1f} ms (CPU {1e3 * noisy_cpu:.1f} ms), "
+          f"bare ray cast {1e3 * cast:.1f} ms (CPU {1e3 * cast_cpu:.1f} ms); load average {load:.1f}")
+    cores = os.cpu_count() or 1
     return [
-        f"- render 640x480, {len(world)}-object pile ({triangles} triangles + table), median of 30:",
-        f"  - clean: {1e3 * clean:.1f} ms (goal {RENDER_GOAL_MS:.0f} ms: {RENDER_GOAL_MS / (1e3 * clean):.2f}x "
-        f"the goal speed); {clean / cast:.2f}x the bare Open3D ray cast in the same run ({1e3 * cast:.1f} ms)",
-        f"  - with D435 noise (configs/world/noise_d435.yaml): {1e3 * noisy:.1f} ms "
-        f"({RENDER_GOAL_MS / (1e3 * noisy):.2f}x the goal speed; {noisy / cast:.2f}x the bare cast)",
+        f"- render 640x480, {len(world)}-object pile ({triangles} triangles + table), median of 30, "
+        f"load average {load:.1f} on {cores} cores at the start:",
+        f"  - clean: {1e3 * clean:.1f} ms wall (goal {RENDER_GOAL_MS:.0f} ms: {RENDER_GOAL_MS / (1e3 * clean):.2f}x "
+        f"the goal speed); {clean / cast:.2f}x the bare Open3D ray cast in the same run ({1e3 * cast:.1f} ms); "
+        f"CPU time {1e3 * clean_cpu:.1f} ms (all threads: on {cores} idle cores the wall time lies in "
+        f"[{1e3 * clean_cpu / cores:.1f}, {1e3 * clean_cpu:.1f}] ms)",
+        f"  - with D435 noise (configs/world/noise_d435.yaml): {1e3 * noisy:.1f} ms wall "
+        f"({RENDER_GOAL_MS / (1e3 * noisy):.2f}x the goal speed; {noisy / cast:.2f}x the bare cast); "
+        f"CPU time {1e3 * noisy_cpu:.1f} ms (idle {cores} cores: "
+        f"[{1e3 * noisy_cpu / cores:.1f}, {1e3 * noisy_cpu:.1f}] ms)",
     ]
 
 
@@ -98,13 +111,13 @@ def bench_analysis() -> list[str]:
              f"{n // 1000}k GraspNet-style grasps (surface points x 300 views x 12 angles x 4 depths), median of 3:"]
     for rays, label in ((3, "default: 3 rays per finger"), (1, "1 ray per finger (fingertip line)")):
         cfg = AnalysisConfig(finger_rays_x=rays)
-        dt = median_time(lambda cfg=cfg: min_friction(scene, R, t, gripper.max_width_m, depth, gripper, cfg), 3)
+        dt, _ = median_times(lambda cfg=cfg: min_friction(scene, R, t, gripper.max_width_m, depth, gripper, cfg), 3)
         rate = n / dt
         print(f"min_friction ({label}): {rate:,.0f} grasps/s")
         lines.append(f"  - min_friction, {label}: {rate:,.0f} grasps/s ({rate / MU_GOAL_PER_S:.2f}x the "
                      f"{MU_GOAL_PER_S / 1000:.0f}k grasps/s goal)")
     m = 10_000
-    dt = median_time(lambda: analyze(scene, R[:m], t[:m], gripper.max_width_m, depth[:m], gripper), 3)
+    dt, _ = median_times(lambda: analyze(scene, R[:m], t[:m], gripper.max_width_m, depth[:m], gripper), 3)
     print(f"analyze (collision + contacts + mu): {m / dt:,.0f} grasps/s")
     lines.append(f"  - full analyze (box collision against {len(scene.points)} surface points + contacts + mu): "
                  f"{m / dt:,.0f} grasps/s (no goal)")

@@ -231,7 +231,7 @@ def cast_camera(
     hit = scene.cast_rays(rays)
     depth = hit["t_hit"].numpy()
     valid = np.isfinite(depth)
-    if valid.any() and float(depth[valid].min()) < 1e-4:
+    if float(np.min(depth, where=valid, initial=np.inf)) < 1e-4:
         raise CameraInsideObjectError("camera origin lies on a surface (a ray hit at ~0 m)")
     depth[~valid] = 0.0
     # Geometry id -> owner index; misses (INVALID_ID) map to the extra last entry (background).
@@ -242,7 +242,7 @@ def cast_camera(
     # returns zero normals for misses, which stay zero.
     normals = hit["primitive_normals"].numpy() @ R
     facing = np.einsum("hwk,hwk->hw", normals, dirs_cam)
-    normals *= np.sign(-facing)[..., None] + (facing == 0)[..., None]
+    np.negative(normals, out=normals, where=(facing > 0)[..., None])
     palette = np.where((owner >= 0)[:, None], object_colors(np.maximum(owner, 0)), _TABLE_RGB)
     palette[-1] = _BACKGROUND_RGB
     # Lambertian shade with the light at the camera; background (facing = 0) keeps shade 1.
