@@ -43,7 +43,10 @@ class CrossViewFusion(nn.Module):
     def out_dim(self) -> int:
         return self.config.token_dim
 
-    def _group(self, xyz, features, seed_xyz, rotations):
+    def _group(
+        self, xyz: torch.Tensor, features: torch.Tensor, seed_xyz: torch.Tensor, rotations: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(local (B, M, K, 3), features (B, M, K, C), valid (B, M, K)) of one view's cylinder groups."""
         group = cylinder_group(xyz, seed_xyz, rotations, self.config.num_neighbors, self.cylinder,
                                self.config.selection)
         return group.local, gather_points(features, group.index), group.valid

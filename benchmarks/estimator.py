@@ -1,0 +1,205 @@
+"""Two-view ``GraspEstimator.predict`` latency and peak memory at the paper and cpu_small sizes.
+
+Usage:
+    python benchmarks/estimator.py [--runs 3] [--no-write]
+
+For each config (``configs/estimator/paper.yaml``, ``cpu_small.yaml``) and device (CPU, and
+CUDA when available) a child process builds a randomly initialised estimator whose graspable
+head is biased so that every point is a seed candidate (the full seed count: the realistic
+worst case for a trained model) and its widths near 6 cm, then times ``predict(ref, aux, T_ref_aux)`` on a synthetic
+tabletop seen from a top and a side view (after one warm-up call; median of ``--runs``) and
+the network forward pass alone.  As a same-run reference it also times the single-view
+network (``fusion: none``) of the same size, its calls interleaved with the two-view ones so
+both see the same machine load.  Memory, in a fresh process per network: the peak of one
+predict call above the process with the model loaded (max RSS on CPU,
+``torch.cuda.max_memory_allocated`` on CUDA).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import multiprocessing as mp
+import os
+import resource
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from _results import write_section  # noqa: E402
+
+
+def _look_at(eye, target) -> np.ndarray:
+    """T_table_camera for a camera at ``eye`` looking at ``target`` (z forward, x right)."""
+    z = np.asarray(target, float) - eye
+    z /= np.linalg.norm(z)
+    x = np.cross([0.0, 1.0, 0.0], z) if abs(z[1]) < 0.9 else np.cross([1.0, 0.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    T[:3, 3] = eye
+    return T
+
+
+def tabletop(rng: np.random.Generator, points_per_view: int):
+    """A 0.6 x 0.4 m table with 6 boxes; returns (ref (N, 3), aux (N, 3), T_ref_aux), each cloud in
+    its own camera frame: ref 0.6 m above the centre, aux 0.4 m to the lower right (paper Sec. 4.3)."""
+    parts = [np.column_stack([rng.uniform(-0.3, 0.3, 40000), rng.uniform(-0.2, 0.2, 40000), np.zeros(40000)])]
+    for _ in range(6):
+        c = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.12, 0.12), 0.0])
+        size = rng.uniform(0.03, 0.09, 3)
+        surface = rng.uniform(-0.5, 0.5, (6000, 3)) * size
+        face = rng.integers(0, 3, 6000)
+        surface[np.arange(6000), face] = np.sign(rng.uniform(-1, 1, 6000)) * size[face] / 2
+        parts.append(surface + c + [0.0, 0.0, size[2] / 2])
+    scene = np.concatenate(parts)
+    T_table_ref = _look_at(np.array([0.0, 0.0, 0.6]), [0.0, 0.0, 0.0])
+    T_table_aux = _look_at(np.array([0.28, -0.2, 0.22]), [0.0, 0.0, 0.0])
+    views = []
+    for T in (T_table_ref, T_table_aux):
+        local = (scene - T[:3, 3]) @ T[:3, :3]
+        views.append(local[rng.choice(len(local), 2 * points_per_view, replace=False)])
+    return views[0], views[1], np.linalg.inv(T_table_ref) @ T_table_aux
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+def _estimator(config_name: str, fusion: str, device: str):
+    import torch
+
+    from estimator.inference import GraspEstimator
+    from estimator.model.config import load_estimator_config
+
+    cfg = load_estimator_config(ROOT / "configs/estimator" / f"{config_name}.yaml")
+    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, fusion=fusion))
+    est = GraspEstimator.from_config(cfg, seed=0, device=device)
+    with torch.no_grad():
+        est.model.graspable.conv.bias.copy_(torch.tensor([-50.0, 50.0, 50.0]))
+        cells = cfg.model.grid.num_angles * cfg.model.grid.num_depths
+        est.model.grasp_head.conv_swad.bias[cells:] += 0.5  # width ~ 6 cm, so that not every grasp collides
+    return est
+
+
+def _time_child(config_name: str, device: str, runs: int, queue) -> None:
+    """Median predict / forward times of the post and none networks, calls interleaved so that
+    both see the same machine load."""
+    import torch
+
+    ests = {f: _estimator(config_name, f, device) for f in ("post", "none")}
+    n = ests["post"].config.inference.num_points
+    ref, aux, T = tabletop(np.random.default_rng(0), n)
+    dev = torch.device(device)
+    net_in = (torch.as_tensor(ref[:n], dtype=torch.float32, device=dev)[None],
+              torch.as_tensor(aux[:n], dtype=torch.float32, device=dev)[None],
+              torch.as_tensor(T, dtype=torch.float32, device=dev))
+    sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
+    times = {(f, k): [] for f in ests for k in ("predict", "forward")}
+    grasps = {}
+    for est in ests.values():
+        est.predict(ref, aux, T)  # warm-up
+    with torch.inference_mode():
+        for _ in range(runs):
+            for fusion, est in ests.items():
+                t = time.perf_counter()
+                grasps[fusion] = len(est.predict(ref, aux, T))
+                times[fusion, "predict"].append(time.perf_counter() - t)
+                sync()
+                t = time.perf_counter()
+                est.model(*net_in) if fusion == "post" else est.model(net_in[0])
+                sync()
+                times[fusion, "forward"].append(time.perf_counter() - t)
+    queue.put({
+        fusion: {
+            "config": config_name, "device": device, "fusion": fusion, "points": n,
+            "seeds": est.config.model.seeds.num_seeds,
+            "params_m": sum(p.numel() for p in est.model.parameters()) / 1e6,
+            "predict_s": statistics.median(times[fusion, "predict"]),
+            "forward_s": statistics.median(times[fusion, "forward"]), "grasps": grasps[fusion],
+        } for fusion, est in ests.items()
+    })
+
+
+def _memory_child(config_name: str, device: str, fusion: str, queue) -> None:
+    """Peak memory of one predict call above the process with the model loaded."""
+    import torch
+
+    est = _estimator(config_name, fusion, device)
+    ref, aux, T = tabletop(np.random.default_rng(0), est.config.inference.num_points)
+    loaded_mb = _rss_mb()
+    if device == "cuda":
+        torch.cuda.reset_peak_memory_stats()
+        base = torch.cuda.memory_allocated()
+    est.predict(ref, aux, T)
+    if device == "cuda":
+        queue.put((torch.cuda.max_memory_allocated() - base) / 2**20)
+    else:
+        queue.put(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 - loaded_mb)  # Linux: KiB
+
+
+def _child(target, *args):
+    """Run ``target(*args, queue)`` in a fresh process (own max-RSS, no state shared) and return its result."""
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=target, args=(*args, queue))
+    proc.start()
+    result = queue.get(timeout=3600)
+    proc.join(timeout=60)
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=3, help="timed predict calls per setting (median)")
+    parser.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md alone")
+    args = parser.parse_args()
+    import torch
+
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    load_before = os.getloadavg()
+    rows = []
+    for device in devices:
+        for name in ("cpu_small", "paper"):
+            pair = _child(_time_child, name, device, args.runs)
+            for fusion in ("post", "none"):
+                pair[fusion]["memory_mb"] = _child(_memory_child, name, device, fusion)
+                print(json.dumps(pair[fusion]))
+                rows.append(pair[fusion])
+    lines = [
+        "Random weights; graspable head biased so every point is a seed candidate (full seed count), widths ~6 cm.",
+        "Synthetic tabletop, ref view 0.6 m above, aux view to the side; median of "
+        f"{args.runs} calls after a warm-up, post and none calls interleaved. `post` = two-view cross-view network, "
+        "`none` = single-view GSNet network of the same size on the ref view (same-run reference). predict = crop + "
+        "sampling + network + decode + collision filter + NMS + top-k; forward = network alone; memory = peak of "
+        "one predict call above the process with the model loaded (CPU: max RSS; CUDA: max memory allocated).",
+        "",
+        f"1-min load average {load_before[0]:.1f} at the start and {os.getloadavg()[0]:.1f} at the end on "
+        f"{os.cpu_count()} cores (this machine is shared: timings vary several-fold between runs).",
+        "",
+        "| config | device | fusion | points/view | seeds | params [M] | predict [s] | forward [s] | "
+        "post/none predict | memory [MB] | grasps |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        ref = next(x for x in rows if x["config"] == r["config"] and x["device"] == r["device"]
+                   and x["fusion"] == "none")
+        lines.append(
+            f"| {r['config']} | {r['device']} | {r['fusion']} | {r['points']} | {r['seeds']} | {r['params_m']:.2f} | "
+            f"{r['predict_s']:.3f} | {r['forward_s']:.3f} | {r['predict_s'] / ref['predict_s']:.2f} | "
+            f"{r['memory_mb']:.0f} | {r['grasps']} |")
+    print("\n".join(lines))
+    if not args.no_write:
+        write_section("estimator", lines)
+
+
+if __name__ == "__main__":
+    main()
