@@ -112,7 +112,7 @@ def _capsule(radius: float, length: float) -> trimesh.Trimesh:
 def l_shape(leg_x_m: float, leg_y_m: float, thickness_m: float, height_m: float) -> trimesh.Trimesh:
     """An L-shaped prism: legs along x and y of width ``thickness_m``, extruded ``height_m`` along z.
 
-    Built by hand (exact, 8 vertices per level): the L polygon (0,0), (a,0), (a,t), (t,t), (t,b), (0,b)
+    Built by hand (exact, 6 vertices per level): the L polygon (0,0), (a,0), (a,t), (t,t), (t,b), (0,b)
     is triangulated as a fan from its reflex corner (t,t), which covers a non-convex L exactly.
     """
     a, b, t = leg_x_m, leg_y_m, thickness_m
