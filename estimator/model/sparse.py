@@ -313,23 +313,25 @@ def relu(x: SparseTensor, inplace: bool = False) -> SparseTensor:
 def _groups(counts: tuple[int, ...], row_floats: int):
     """Runs of consecutive kernel offsets with about ``_GROUP_FLOATS`` floats of rows each (one offset may exceed it).
 
-    Yields (start, end, [(k, s, e), ...]): the group's pair slice and, per non-empty offset k in it, its slice
-    relative to ``start``. Grouping cuts the number of gather/scatter calls (per-call overhead is large next to
-    small GEMMs, more so when the cores are shared) while a group's rows still fit in cache.
+    Yields (start, end, offsets, sizes): the group's pair slice, its non-empty kernel offsets and their pair counts.
+    Grouping cuts the number of gather/scatter calls (per-call overhead is large next to small GEMMs, more so when
+    the cores are shared) while a group's rows still fit in cache.
     """
     budget = max(1, _GROUP_FLOATS // row_floats)
     start = end = 0
-    segments: list[tuple[int, int, int]] = []
+    offsets: list[int] = []
+    sizes: list[int] = []
     for k, n in enumerate(counts):
         if n == 0:
             continue
-        if segments and end + n - start > budget:
-            yield start, end, segments
-            start, segments = end, []
-        segments.append((k, end - start, end - start + n))
+        if offsets and end + n - start > budget:
+            yield start, end, offsets, sizes
+            start, offsets, sizes = end, [], []
+        offsets.append(k)
+        sizes.append(n)
         end += n
-    if segments:
-        yield start, end, segments
+    if offsets:
+        yield start, end, offsets, sizes
 
 
 def _gather_gemm_scatter(src: Tensor, weight: Tensor, kmap: KernelMap, produce: bool = True,
@@ -341,24 +343,34 @@ def _gather_gemm_scatter(src: Tensor, weight: Tensor, kmap: KernelMap, produce: 
     src[in_idx] from the same gathered rows. ``produce=False`` skips the output (weight gradient only).
     """
     num_out, c_out = kmap.num_out, weight.shape[2]
+    weights = weight.unbind(0)
     out = None
     if produce and kmap.identity is not None:
-        out = torch.mm(src, weight[kmap.identity])
+        out = torch.mm(src, weights[kmap.identity])
     elif produce:
         out = src.new_empty(num_out, c_out) if kmap.out_once else src.new_zeros(num_out, c_out)
-    if weight_grad is not None and kmap.identity is not None:
-        torch.mm(weight_grad[0].t(), src, out=weight_grad[1][kmap.identity])
-    for start, end, segments in _groups(kmap.counts, src.shape[1] + c_out):
-        gathered = src.index_select(0, kmap.in_idx[start:end])
+    if weight_grad is not None:
+        partner_feats, grads = weight_grad[0], weight_grad[1].unbind(0)
+        if kmap.identity is not None:
+            torch.mm(partner_feats.t(), src, out=grads[kmap.identity])
+    groups = list(_groups(kmap.counts, src.shape[1] + c_out))
+    rows = max((end - start for start, end, _, _ in groups), default=0)
+    # One workspace per call, reused by every group: fresh multi-MB buffers per group cost page faults.
+    gathered_ws = src.new_empty(rows, src.shape[1])
+    product_ws = src.new_empty(rows, c_out) if out is not None else None
+    partner_ws = src.new_empty(rows, partner_feats.shape[1]) if weight_grad is not None else None
+    for start, end, offsets, sizes in groups:
+        gathered = torch.index_select(src, 0, kmap.in_idx[start:end], out=gathered_ws[: end - start])
+        pieces = gathered.split(sizes)
         if weight_grad is not None:
-            partners = weight_grad[0].index_select(0, kmap.out_idx[start:end])
-            for k, s, e in segments:
-                torch.mm(partners[s:e].t(), gathered[s:e], out=weight_grad[1][k])
+            partners = torch.index_select(partner_feats, 0, kmap.out_idx[start:end], out=partner_ws[: end - start])
+            for k, a, b in zip(offsets, partners.split(sizes), pieces):
+                torch.mm(a.t(), b, out=grads[k])
         if out is None:
             continue
-        product = src.new_empty(end - start, c_out)
-        for k, s, e in segments:
-            torch.mm(gathered[s:e], weight[k], out=product[s:e])
+        product = product_ws[: end - start]
+        for k, a, p in zip(offsets, pieces, product.split(sizes)):
+            torch.mm(a, weights[k], out=p)
         if kmap.out_once:
             out.index_copy_(0, kmap.out_idx[start:end], product)
         else:
