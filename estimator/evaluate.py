@@ -338,11 +338,9 @@ def _write_outputs(out: Path, results: list[SplitResult], cfg: EvalConfig) -> No
             if r.name == "overall":
                 continue
             for f in r.frames:
-                col8 = int(np.argmin(np.abs(np.asarray(cfg.frictions) - 0.8)))
-                col4 = int(np.argmin(np.abs(np.asarray(cfg.frictions) - 0.4)))
-                w.writerow([r.name, f.scene, f.ann, f"{f.accuracy.mean():.6f}", f"{f.accuracy[:, col8].mean():.6f}",
-                            f"{f.accuracy[:, col4].mean():.6f}", f.n_dump, f.n_nms, f.n_evaluated, f.n_collision,
-                            f.n_empty, int((f.mu > 0).sum())])
+                one = SplitResult(r.name, [f], cfg.frictions)
+                w.writerow([r.name, f.scene, f.ann, f"{one.ap:.6f}", f"{one.ap_at(0.8):.6f}", f"{one.ap_at(0.4):.6f}",
+                            f.n_dump, f.n_nms, f.n_evaluated, f.n_collision, f.n_empty, int((f.mu > 0).sum())])
     import matplotlib
 
     matplotlib.use("Agg")
