@@ -1,5 +1,8 @@
 """Cross-view pairs: view choice, T_ref_aux, matches that coincide in 3-D, non-matches with angles."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -111,3 +114,8 @@ def test_non_matches_are_same_object_pairs_with_large_approach_angle():
     assert len(pairs) == count
     capped, _ = find_non_matches(ref, aux, T_ref_aux, 60.0, max_pairs=7, rng=rng)
     assert len(capped) == 7
+
+
+def test_data_package_does_not_import_torch():
+    code = "import sys, estimator.data; assert 'torch' not in sys.modules, 'estimator.data imported torch'"
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
