@@ -12,6 +12,7 @@ our kernel maps (2 * pairs * C_in * C_out per convolution). Results go to the "b
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -125,7 +126,7 @@ class SpconvUNet14(nn.Module):
         out = self._up(5, out, b2)
         out = self._up(6, out, b1)
         out = self._up(7, out, p1)
-        return out.features @ n.final.kernel + n.final.bias
+        return torch.addmm(n.final.bias, out.features, n.final.kernel)
 
 
 def gemm_flops(net: ResUNet14, x: SparseTensor) -> int:
@@ -147,18 +148,19 @@ def gemm_flops(net: ResUNet14, x: SparseTensor) -> int:
     return total
 
 
-def median_ms(fns: dict, runs: int) -> dict[str, float]:
-    """Median wall time in ms of each function; one warm-up each, then the functions take turns so that they see
-    the same machine load."""
+def timings(fns: dict, runs: int) -> dict[str, tuple[float, float]]:
+    """Median (wall ms, process CPU ms) of each function; one warm-up each, then the functions take turns so that
+    they see the same machine load. CPU time is the robust number on a shared machine when torch runs one thread."""
     times = {name: [] for name in fns}
     for fn in fns.values():
         fn()
     for _ in range(runs):
         for name, fn in fns.items():
-            start = time.perf_counter()
+            wall, cpu = time.perf_counter(), time.process_time()
             fn()
-            times[name].append(time.perf_counter() - start)
-    return {name: 1e3 * statistics.median(t) for name, t in times.items()}
+            times[name].append((time.perf_counter() - wall, time.process_time() - cpu))
+    return {name: (1e3 * statistics.median(w for w, _ in t), 1e3 * statistics.median(c for _, c in t))
+            for name, t in times.items()}
 
 
 def main() -> None:
@@ -168,6 +170,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.manual_seed(0)
     threads = torch.get_num_threads()
+    load_before = os.getloadavg()[0]
 
     points = torch.from_numpy(tabletop_cloud(args.points, seed=0))[None]
     x, _ = voxelize(points, 0.005)
@@ -184,6 +187,23 @@ def main() -> None:
     sp_net = SpconvUNet14(net).eval()
     fns = {"ours": lambda: net(SparseTensor(coords, feats)).feats,
            "spconv": lambda: sp_net(spconv.SparseConvTensor(feats, sp_idx, shape, 1))}
+    weights = torch.randn(coords.shape[0], 512)
+
+    def train_step():
+        net.zero_grad(set_to_none=True)
+        (net(SparseTensor(coords, feats)).feats * weights).sum().backward()
+
+    a, b = torch.randn(8192, 256), torch.randn(256, 256)
+    peak_flop = 2 * 8192 * 256 * 256
+
+    def measure() -> tuple[dict, tuple[float, float], tuple[float, float]]:
+        with torch.no_grad():
+            fwd = timings(fns, args.runs)
+        net.train()
+        train = timings({"train": train_step}, args.runs)["train"]
+        net.eval()
+        mm = timings({"mm": lambda: torch.mm(a, b)}, 3 * args.runs)["mm"]
+        return fwd, train, mm
 
     with torch.no_grad():
         ours_out = fns["ours"]()
@@ -191,37 +211,34 @@ def main() -> None:
         err_multi = (fns["spconv"]() - ours_out).abs().max().item() / scale
         torch.set_num_threads(1)  # spconv's CPU strided convolution races with more threads
         err_single = (fns["spconv"]() - ours_out).abs().max().item() / scale
-        single = median_ms(fns, args.runs)
-        torch.set_num_threads(threads)
-        multi = median_ms(fns, args.runs)
-        t_vox = median_ms({"voxelize": lambda: voxelize(points, 0.005)}, args.runs)["voxelize"]
-
-    net.train()
-    weights = torch.randn(coords.shape[0], 512)
-
-    def train_step():
-        net.zero_grad(set_to_none=True)
-        (net(SparseTensor(coords, feats)).feats * weights).sum().backward()
-
-    t_train = median_ms({"train": train_step}, args.runs)["train"]
+    fwd1, train1, mm1 = measure()
+    torch.set_num_threads(threads)
+    fwd2, train2, mm2 = measure()
+    t_vox = timings({"voxelize": lambda: voxelize(points, 0.005)}, args.runs)["voxelize"][0]
     flops = gemm_flops(net, SparseTensor(coords, feats))
-    a, b = torch.randn(8192, 256), torch.randn(256, 256)
-    t_mm = median_ms({"mm": lambda: torch.mm(a, b)}, 3 * args.runs)["mm"]
-    peak = 2 * 8192 * 256 * 256 / t_mm / 1e6
+    load_after = os.getloadavg()[0]
+
+    def rate(ms: float) -> float:
+        return flops / ms / 1e6
 
     lines = [
         f"- input: {args.points} points of a synthetic tabletop cloud, voxel 5 mm -> {coords.shape[0]} voxels; "
-        f"ResUNet14 width 1.0 (MinkUNet14D), float32",
+        f"ResUNet14 width 1.0 (MinkUNet14D), float32; load average {load_before:.1f} before, {load_after:.1f} after "
+        f"(shared machine: 1-thread CPU time is the robust comparison, wall time varies with the load)",
         f"- output vs spconv (same weights, eval BN), max abs diff / max abs output: {err_single:.1e} with spconv "
-        f"on 1 thread; {err_multi:.1e} with spconv on {threads} threads (its strided conv races there)",
-        f"- forward, {threads} threads (no grad, kernel maps included): ours {multi['ours']:.1f} ms, spconv "
-        f"{multi['spconv']:.1f} ms, ratio ours/spconv = {multi['ours'] / multi['spconv']:.2f} (goal <= 1.0)",
-        f"- forward, 1 thread: ours {single['ours']:.1f} ms, spconv {single['spconv']:.1f} ms, "
-        f"ratio = {single['ours'] / single['spconv']:.2f}",
-        f"- forward + backward, {threads} threads (train mode): ours {t_train:.1f} ms (spconv's CPU backward fails)",
-        f"- voxelize: {t_vox:.1f} ms",
-        f"- GEMM work {flops / 1e9:.2f} GFLOP per forward: ours {flops / multi['ours'] / 1e6:.0f} MFLOP/ms vs "
-        f"torch.mm peak (8192x256 @ 256x256) {peak:.0f} MFLOP/ms, {flops / multi['ours'] / 1e6 / peak:.0%} of it",
+        f"on 1 thread; {err_multi:.1e} with spconv on {threads} threads (its CPU strided conv races there)",
+        f"- forward, 1 thread, CPU time (no grad, kernel maps included): ours {fwd1['ours'][1]:.1f} ms, spconv "
+        f"{fwd1['spconv'][1]:.1f} ms, ratio ours/spconv = {fwd1['ours'][1] / fwd1['spconv'][1]:.2f} (goal <= 1.0)",
+        f"- forward, {threads} threads, wall time: ours {fwd2['ours'][0]:.1f} ms, spconv {fwd2['spconv'][0]:.1f} ms, "
+        f"ratio = {fwd2['ours'][0] / fwd2['spconv'][0]:.2f}",
+        f"- forward + backward (train mode): 1 thread {train1[1]:.1f} ms CPU, {threads} threads {train2[0]:.1f} ms "
+        f"wall (spconv's CPU backward fails)",
+        f"- voxelize: {t_vox:.1f} ms wall",
+        f"- GEMM work {flops / 1e9:.2f} GFLOP per forward (2 * pairs * C_in * C_out from the kernel maps); "
+        f"torch.mm peak (8192x256 @ 256x256): 1 thread {peak_flop / mm1[1] / 1e6:.0f} MFLOP/ms CPU, ours "
+        f"{rate(fwd1['ours'][1]):.0f} ({rate(fwd1['ours'][1]) * mm1[1] * 1e6 / peak_flop:.0%}); {threads} threads "
+        f"{peak_flop / mm2[0] / 1e6:.0f} MFLOP/ms wall, ours {rate(fwd2['ours'][0]):.0f} "
+        f"({rate(fwd2['ours'][0]) * mm2[0] * 1e6 / peak_flop:.0%})",
         f"- timings: median of {args.runs} after one warm-up, ours and spconv taking turns",
     ]
     print("\n".join(lines))

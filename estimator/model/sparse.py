@@ -193,7 +193,9 @@ class CoordinateManager:
             raise ValueError(f"submanifold kernels must have odd size, got {kernel_size}")
         key = (stride, kernel_size)
         if key not in self._submanifold:
-            self._submanifold[key] = self._build_submanifold(self._level(stride), kernel_size)
+            larger = [size for s, size in self._submanifold if s == stride and size > kernel_size]
+            self._submanifold[key] = (_crop(self._submanifold[(stride, min(larger))], kernel_size) if larger
+                                      else self._build_submanifold(self._level(stride), kernel_size))
         return self._submanifold[key]
 
     def _build_submanifold(self, level: _Level, kernel_size: int) -> KernelMap:
@@ -218,6 +220,20 @@ class CoordinateManager:
                                for k in range(volume)), m, m, identity=volume // 2)
 
 
+def _crop(kmap: KernelMap, size: int) -> KernelMap:
+    """The submanifold map of a smaller odd kernel, taken from ``kmap``'s segments (its offsets are a subset)."""
+    big = round(len(kmap.counts) ** (1 / 3))
+    starts = [0]
+    for n in kmap.counts:
+        starts.append(starts[-1] + n)
+    shift = (big - size) // 2
+    picked = [(dx + shift) + big * (dy + shift) + big**2 * (dz + shift)
+              for dz in range(size) for dy in range(size) for dx in range(size)]
+    return KernelMap(torch.cat([kmap.in_idx[starts[k]:starts[k + 1]] for k in picked]),
+                     torch.cat([kmap.out_idx[starts[k]:starts[k + 1]] for k in picked]),
+                     tuple(kmap.counts[k] for k in picked), kmap.num_in, kmap.num_out, identity=size**3 // 2)
+
+
 def _half_offsets(size: int) -> list[int]:
     """Kernel offsets (ME order) searched for an odd cubic kernel: every dz in the columns (dx, dy) before the
     centre column, and dz < 0 in the centre column. Their mirrors are exactly the other non-centre offsets."""
@@ -232,30 +248,28 @@ def _half_neighbours(keys: Tensor, first: int, last: int, size: int) -> tuple[Te
     ``keys`` are sorted and unique. Returns (k, j, pos) per found pair: kernel offset k, the query's position j and
     the neighbour's position in ``keys``; grouped by k ascending. z is the lowest key field, so one (batch, x, y)
     column's voxels are consecutive in key order: one binary search per column offset (dx, dy) finds where that
-    column would hold z, and the neighbour at z + dz then sits within |dz| places of it (keys are unique integers).
+    column would hold the query's z, and every neighbour at z + dz, |dz| <= size // 2, then sits within size // 2
+    places of it (keys are unique integers); a window of keys around that place shows which are present.
     """
-    r, m = size // 2, keys.numel()
+    r, m, plane = size // 2, keys.numel(), size**2
     query = keys[first:last]
     own = torch.arange(first, last, device=keys.device)
-    columns = [(c % size - r, c // size - r) for c in range(size**2 // 2)]
+    columns = [(c % size - r, c // size - r) for c in range(plane // 2)]
     offsets = torch.tensor([_offset_key(dx, dy, 0) for dx, dy in columns], dtype=torch.int64, device=keys.device)
     base = torch.cat([query[None, :] + offsets[:, None], query[None, :]])  # (C + 1, Q): the columns, then its own
     start = torch.cat([torch.searchsorted(keys, base[:-1]), own[None, :]])
-    found = {}
-    for dz in range(-r, r + 1):
-        rows = slice(None) if dz < 0 else slice(0, -1)  # the own column is searched for dz < 0 only
-        target, origin = base[rows] + dz, start[rows]
-        pos = torch.full_like(target, -1)
-        for step in range(dz, 0) if dz < 0 else range(dz + 1):
-            cand = (origin + step).clamp_(0, max(m - 1, 0))
-            pos = torch.where(keys[cand] == target, cand, pos)
-        for row in range(pos.shape[0]):
-            found[row + size**2 * (dz + r) if row < len(columns) else size**2 // 2 + size**2 * (dz + r)] = pos[row]
-    offsets_searched = _half_offsets(size)
-    pos_all = torch.stack([found[k] for k in offsets_searched])
-    row, i = (pos_all >= 0).nonzero(as_tuple=True)
-    k = torch.tensor(offsets_searched, device=keys.device)[row]
-    return k, own[i], pos_all[row, i]
+    window = start[:, None, :] + torch.arange(-r, r + 1, device=keys.device)[None, :, None]  # (C + 1, 2r + 1, Q)
+    inside = (window >= 0) & (window < m)
+    window.clamp_(0, max(m - 1, 0))
+    dz = keys[window] - base[:, None, :]
+    hit = inside & (dz >= -r) & (dz <= r)
+    hit[-1] &= dz[-1] < 0  # in its own column only the voxels below are searched; those above are their mirrors
+    flat = hit.view(-1).nonzero().squeeze(1)  # flat index (c * (2r + 1) + w) * Q + i
+    column_k = torch.tensor([*range(len(columns)), plane // 2], device=keys.device)  # offset index at dz = -r
+    k = column_k.index_select(0, flat // window[0].numel()) + plane * (dz.view(-1).index_select(0, flat) + r)
+    k, order = torch.sort(k, stable=True)
+    flat = flat.index_select(0, order)
+    return k, own.index_select(0, flat % own.numel()), window.view(-1).index_select(0, flat)
 
 
 class SparseTensor:
@@ -441,12 +455,14 @@ class _SparseConvBase(nn.Module):
         if x.feats.shape[1] != self.in_channels:
             raise ValueError(f"{type(self).__name__} expects {self.in_channels} channels, got {x.feats.shape[1]}")
         kmap = self.kernel_map(x)
-        if kmap is None:
+        if kmap is None and self.bias is None:
             feats = torch.mm(x.feats, self.kernel)
+        elif kmap is None:
+            feats = torch.addmm(self.bias, x.feats, self.kernel)
         else:
             feats = sparse_conv(x.feats, self.kernel, kmap)
-        if self.bias is not None:
-            feats = feats + self.bias
+            if self.bias is not None:
+                feats = feats + self.bias
         stride = self.output_stride(x)
         return SparseTensor(x.manager.coords(stride), feats, stride, x.manager)
 

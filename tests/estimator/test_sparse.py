@@ -207,6 +207,22 @@ def test_submanifold_map_pairs_are_exact_neighbours():
     assert got == expected
 
 
+def test_smaller_kernel_map_cropped_from_larger_equals_direct_search():
+    gen = torch.Generator().manual_seed(7)
+    coords = random_cloud(gen, count=300, size=8)
+    shared = CoordinateManager(coords)
+    shared.submanifold_map(1, 5)
+    cropped = shared.submanifold_map(1, 3)
+    direct = CoordinateManager(coords).submanifold_map(1, 3)
+    assert cropped.counts == direct.counts and cropped.identity == direct.identity == 13
+    start = 0
+    for n in direct.counts:
+        a = set(zip(cropped.in_idx[start:start + n].tolist(), cropped.out_idx[start:start + n].tolist()))
+        b = set(zip(direct.in_idx[start:start + n].tolist(), direct.out_idx[start:start + n].tolist()))
+        assert a == b
+        start += n
+
+
 def test_row_order_does_not_change_results():
     gen = torch.Generator().manual_seed(6)
     coords = random_cloud(gen)
