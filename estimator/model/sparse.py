@@ -55,17 +55,6 @@ def _floor_div(a: Tensor, b: int) -> Tensor:
     return torch.div(a, b, rounding_mode="floor")
 
 
-def kernel_offsets(kernel_size: int) -> list[tuple[int, int, int]]:
-    """Grid offsets (dx, dy, dz) in ME order (x fastest) for a cubic kernel; centred for odd sizes, {0, 1} for 2."""
-    if kernel_size == 2:
-        axis = [0, 1]
-    elif kernel_size % 2 == 1:
-        axis = [i - kernel_size // 2 for i in range(kernel_size)]
-    else:
-        raise ValueError(f"kernel_size must be odd or 2, got {kernel_size}")
-    return [(dx, dy, dz) for dz in axis for dy in axis for dx in axis]
-
-
 @dataclass(frozen=True, eq=False)
 class KernelMap:
     """Row pairs (input row, output row) of one convolution, grouped by kernel offset.
@@ -124,18 +113,17 @@ class CoordinateManager:
             raise ValueError(f"coords must be int32 or int64, got {coords.dtype}")
         if stride < 1:
             raise ValueError(f"stride must be >= 1, got {stride}")
+        if coords.shape[0] == 0:
+            raise ValueError("coords must hold at least one voxel")
         coords = coords.long()
-        if coords.shape[0] > 0:
-            grid = coords[:, 1:]
-            if bool((grid % stride != 0).any()):
-                raise ValueError(f"coords at tensor stride {stride} must be multiples of {stride}")
-            grid = _floor_div(grid, stride)
-            if bool((grid.abs() >= COORD_LIMIT).any()):
-                raise ValueError(f"grid coordinates must satisfy |coord / stride| < {COORD_LIMIT}")
-            if bool(((coords[:, 0] < 0) | (coords[:, 0] >= BATCH_LIMIT)).any()):
-                raise ValueError(f"batch indices must lie in [0, {BATCH_LIMIT})")
-        else:
-            grid = coords[:, 1:]
+        grid = coords[:, 1:]
+        if bool((grid % stride != 0).any()):
+            raise ValueError(f"coords at tensor stride {stride} must be multiples of {stride}")
+        grid = _floor_div(grid, stride)
+        if bool((grid.abs() >= COORD_LIMIT).any()):
+            raise ValueError(f"grid coordinates must satisfy |coord / stride| < {COORD_LIMIT}")
+        if bool(((coords[:, 0] < 0) | (coords[:, 0] >= BATCH_LIMIT)).any()):
+            raise ValueError(f"batch indices must lie in [0, {BATCH_LIMIT})")
         keys = _pack(coords[:, 0], grid)
         order = None
         if keys.numel() > 1 and not bool((keys[1:] > keys[:-1]).all()):
@@ -146,10 +134,6 @@ class CoordinateManager:
         self._levels: dict[int, _Level] = {stride: _Level(coords, keys, order)}
         self._downsample: dict[int, KernelMap] = {}
         self._submanifold: dict[tuple[int, int], KernelMap] = {}
-
-    @property
-    def device(self) -> torch.device:
-        return self._levels[self.base_stride].coords.device
 
     def coords(self, stride: int) -> Tensor:
         """Active coordinates (M_s, 4) at tensor ``stride`` (base stride times a power of two), built on demand."""
@@ -209,15 +193,17 @@ class CoordinateManager:
         if len(parts) > 1:  # each chunk is grouped by offset; regroup the whole
             order = torch.argsort(k, stable=True)
             k, out_sorted, in_sorted = k[order], out_sorted[order], in_sorted[order]
-        searched = _half_offsets(kernel_size)
+        searched, centre = _half_offsets(kernel_size), volume // 2
         sizes = torch.bincount(k, minlength=volume)[searched].tolist()
-        ins = dict(zip(searched, torch.split(level.rows(in_sorted), sizes)))
-        outs = dict(zip(searched, torch.split(level.rows(out_sorted), sizes)))
-        segments = [(ins[k], outs[k]) if k in ins else (outs[volume - 1 - k], ins[volume - 1 - k])
-                    for k in range(volume) if k != volume // 2]
-        return KernelMap(torch.cat([a for a, _ in segments]), torch.cat([b for _, b in segments]),
-                         tuple(0 if k == volume // 2 else int(ins.get(k, outs.get(volume - 1 - k)).numel())
-                               for k in range(volume)), m, m, identity=volume // 2)
+        segments = {}  # kernel offset -> (input rows, output rows)
+        for k, rows_in, rows_out in zip(searched, torch.split(level.rows(in_sorted), sizes),
+                                        torch.split(level.rows(out_sorted), sizes)):
+            segments[k] = (rows_in, rows_out)
+            segments[volume - 1 - k] = (rows_out, rows_in)
+        ordered = [segments[k] for k in range(volume) if k != centre]
+        counts = tuple(0 if k == centre else int(segments[k][0].numel()) for k in range(volume))
+        return KernelMap(torch.cat([a for a, _ in ordered]), torch.cat([b for _, b in ordered]), counts, m, m,
+                         identity=centre)
 
 
 def _crop(kmap: KernelMap, size: int) -> KernelMap:
@@ -260,7 +246,7 @@ def _half_neighbours(keys: Tensor, first: int, last: int, size: int) -> tuple[Te
     start = torch.cat([torch.searchsorted(keys, base[:-1]), own[None, :]])
     window = start[:, None, :] + torch.arange(-r, r + 1, device=keys.device)[None, :, None]  # (C + 1, 2r + 1, Q)
     inside = (window >= 0) & (window < m)
-    window.clamp_(0, max(m - 1, 0))
+    window.clamp_(0, m - 1)
     dz = keys[window] - base[:, None, :]
     hit = inside & (dz >= -r) & (dz <= r)
     hit[-1] &= dz[-1] < 0  # in its own column only the voxels below are searched; those above are their mirrors

@@ -257,6 +257,8 @@ def test_bad_inputs_are_rejected():
         CoordinateManager(coords, stride=2)
     with pytest.raises(ValueError, match="shape"):
         CoordinateManager(coords[:, :3])
+    with pytest.raises(ValueError, match="at least one"):
+        CoordinateManager(coords[:0])
     with pytest.raises(ValueError, match="channels"):
         SparseConv3d(4, 2, kernel_size=3)(SparseTensor(coords, torch.ones(8, 3)))
     with pytest.raises(ValueError, match="supported"):
