@@ -11,7 +11,7 @@ It sees only what the cameras saw, never a simulator's meshes:
    reference camera's viewing direction, since the table is in front of it) at the GraspNet depths;
 5. score each grasp by the antipodal force-closure test on the observed normals
    (``estimator.analysis.force_closure_mu``) and drop grasps whose fingers, palm or approach
-   corridor hold observed points (``estimator.analysis.points_in_boxes``) or that are empty;
+   corridor hold observed points (``estimator.analysis.any_point_in_boxes``) or that are empty;
 6. NMS and top-k; grasps are returned in the reference camera frame (GraspNet convention).
 """
 
@@ -31,9 +31,9 @@ from estimator.analysis import (
     BOX_PALM,
     BOX_RIGHT,
     FingerContacts,
+    any_point_in_boxes,
     force_closure_mu,
     gripper_boxes,
-    points_in_boxes,
 )
 from estimator.config import check
 from estimator.geometry import transform_points
@@ -51,7 +51,11 @@ class ModelFreeConfig:
         voxel_m: downsampling voxel of the fused cloud [m].
         normal_neighbours: points used per normal estimate.
         num_contacts: contact points sampled per call.
+        max_pairs: contact pairs (best friction first) whose approaches are collision-tested.
         line_radius_m: an opposing point must lie this close to the closing line [m].
+        max_gap_m: an inferred far contact is where the visible top has a gap larger than this [m].
+        max_side_tilt_deg: seeds of inferred pairs have normals within this of horizontal.
+        inferred_penalty: score handicap of pairs whose far contact is inferred, not observed.
         min_width_m: smallest contact distance considered [m].
         width_margin_m: the gripper opens this much wider than the contact distance [m].
         max_normal_angle_deg: the opposing normal must be within this of the closing axis.
@@ -59,25 +63,30 @@ class ModelFreeConfig:
         max_approach_angle_deg: approaches deviate at most this much from the reference camera's view axis.
         depths_m: finger depths past the contact line tried (GraspNet's 0.01 ... 0.04).
         table_distance_m: RANSAC inlier distance of the table plane [m].
-        collision_points: a grasp collides when more observed points than this are in its boxes.
-        min_inner_points: a grasp is empty with fewer observed points than this between the fingers.
+        collision_margin_m: a grasp collides when an observed point lies in its finger, palm or corridor
+            boxes grown by this much on every side [m]; it is empty with no point between the fingers.
+        table_clearance_m: every finger corner stays this far above the table plane [m].
         max_grasps: grasps returned (after NMS).
         seed: sampling seed (each call restarts from it: same input, same output).
     """
 
     voxel_m: float = 0.003
     normal_neighbours: int = 20
-    num_contacts: int = 600
+    num_contacts: int = 1500
+    max_pairs: int = 150
     line_radius_m: float = 0.003
-    min_width_m: float = 0.006
-    width_margin_m: float = 0.012
-    max_normal_angle_deg: float = 30.0
+    max_gap_m: float = 0.006
+    max_side_tilt_deg: float = 20.0
+    inferred_penalty: float = 0.25
+    min_width_m: float = 0.018
+    width_margin_m: float = 0.02
+    max_normal_angle_deg: float = 25.0
     approach_angles: int = 7
     max_approach_angle_deg: float = 50.0
     depths_m: tuple[float, ...] = (0.01, 0.02, 0.03)
     table_distance_m: float = 0.004
-    collision_points: int = 1
-    min_inner_points: int = 3
+    collision_margin_m: float = 0.002
+    table_clearance_m: float = 0.007
     max_grasps: int = 50
     seed: int = 0
 
@@ -122,78 +131,143 @@ class ModelFreeEstimator:
                 raise ValueError("an auxiliary cloud needs T_ref_aux")
             T = np.asarray(T_ref_aux, dtype=np.float64)
             views.append((transform_points(T, np.asarray(aux, dtype=np.float64).reshape(-1, 3)), T[:3, 3]))
-        points, viewpoints = self._fuse(views)
+        points, normals, table, up, table_offset = self._fuse(views)
         if len(points) < cfg.normal_neighbours:
             return GraspSet.empty()
-        normals = _normals_toward(points, viewpoints, cfg.normal_neighbours)
-        candidates = np.flatnonzero(~self._table_mask(points))
+        candidates = np.flatnonzero(~table)
         if len(candidates) < 2:
             return GraspSet.empty()
         tree = cKDTree(points)
-        pairs = self._antipodal_pairs(points, normals, candidates, tree, rng)
-        if pairs is None:
+        contacts = self._contact_pairs(points, normals, candidates, up, tree, rng)
+        if contacts is None:
             return GraspSet.empty()
-        return self._grasps(points, normals, tree, *pairs)
+        return self._grasps(points, tree, up, table_offset, *contacts)
 
-    def _fuse(self, views: list[tuple[NDArray, NDArray]]) -> tuple[NDArray, NDArray]:
-        """Voxel-downsampled fused points (first point per voxel) and the camera origin that saw each."""
-        pts = np.concatenate([p for p, _ in views])
-        eyes = np.concatenate([np.broadcast_to(e, p.shape) for p, e in views])
-        if len(pts) == 0:
-            return pts, eyes
-        keys = np.floor(pts / self.config.voxel_m).astype(np.int64)
+    def _fuse(self, views: list[tuple[NDArray, NDArray]]):
+        """Fused, voxel-downsampled points (first point per voxel), their normals, the table mask and
+        the table plane ("up" unit normal and offset; see ``_table``).
+
+        Normals and the table are found in each view's own cloud before fusing: a small error in
+        T_ref_aux (calibration, robot accuracy) would otherwise blend two offset copies of a surface.
+        The table plane reported is the reference view's (the grasps are in its frame).
+        """
+        pts, nrm, tab = [], [], []
+        plane = None
+        for p, eye in views:
+            p = self._downsample(p)
+            if len(p) < self.config.normal_neighbours:
+                continue
+            mask, up, offset = self._table(p)
+            plane = plane or ((up, offset) if offset is not None else None)
+            pts.append(p)
+            nrm.append(_normals_toward(p, np.broadcast_to(eye, p.shape), self.config.normal_neighbours))
+            tab.append(mask)
+        if not pts:
+            return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool), np.array([0.0, 0.0, -1.0]), None
+        points, normals, table = np.concatenate(pts), np.concatenate(nrm), np.concatenate(tab)
+        keep = self._downsample(points, return_index=True)
+        up, offset = plane if plane is not None else (np.array([0.0, 0.0, -1.0]), None)
+        return points[keep], normals[keep], table[keep], up, offset
+
+    def _downsample(self, points: NDArray, return_index: bool = False) -> NDArray:
+        """First point per voxel of size ``voxel_m`` (or its indices), in input order."""
+        if len(points) == 0:
+            return np.zeros(0, dtype=np.int64) if return_index else points
+        keys = np.floor(points / self.config.voxel_m).astype(np.int64)
         _, first = np.unique(keys, axis=0, return_index=True)
         first = np.sort(first)
-        return pts[first], eyes[first]
+        return first if return_index else points[first]
 
-    def _table_mask(self, points: NDArray) -> NDArray[np.bool_]:
-        """Inliers of the dominant plane when it is large (the table), else nothing."""
+    def _table(self, points: NDArray) -> tuple[NDArray[np.bool_], NDArray[np.float64], float | None]:
+        """(inliers of the dominant plane if it is large (the table), unit "up": its normal toward the
+        camera, the plane's offset: height above the table = up . p + offset).
+
+        Without a table, "up" is toward the reference camera (-z of its frame) and the offset is None.
+        """
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
         o3d.utility.random.seed(self.config.seed)
-        _, inliers = pcd.segment_plane(self.config.table_distance_m, 3, 200)
+        plane, inliers = pcd.segment_plane(self.config.table_distance_m, 3, 200)
         mask = np.zeros(len(points), dtype=bool)
-        if len(inliers) > 0.2 * len(points):
-            mask[np.asarray(inliers)] = True
-        return mask
+        if len(inliers) <= 0.2 * len(points):
+            return mask, np.array([0.0, 0.0, -1.0]), None
+        mask[np.asarray(inliers)] = True
+        up = np.asarray(plane[:3], dtype=np.float64)
+        up /= np.linalg.norm(up)
+        if up @ -points[inliers[0]] < 0:  # the camera (origin) is above the table
+            up = -up
+        return mask, up, -float(np.median(points[inliers] @ up))
 
-    def _antipodal_pairs(self, points, normals, candidates, tree, rng):
-        """(contact 0 index, contact 1 index) arrays of antipodal pairs, or None."""
+    def _contact_pairs(self, points, normals, candidates, up, tree, rng):
+        """Contact pairs (p0, n0, p1, n1 each (M, 3), observed (M,) bool), or None.
+
+        From each seed contact, the closing line runs along its inward normal.  An *observed* pair
+        has a second cloud point on that line whose normal opposes it.  Otherwise, for a seed on a
+        side face (normal within ``max_side_tilt_deg`` of horizontal), the far contact is *inferred*
+        where the object's visible top ends along the (horizontal) closing line, with the mirrored
+        normal: the back of an object is never seen from two views on one side of it.
+        """
         cfg = self.config
         seeds = rng.choice(candidates, size=min(cfg.num_contacts, len(candidates)), replace=False)
         max_w = self.gripper.max_width_m - cfg.width_margin_m
         cos_max = np.cos(np.deg2rad(cfg.max_normal_angle_deg))
+        sin_side = np.sin(np.deg2rad(cfg.max_side_tilt_deg))
         is_candidate = np.zeros(len(points), dtype=bool)
         is_candidate[candidates] = True
-        first, second = [], []
-        # Points within the largest width around each seed; keep those near its inward normal line.
+        out = []
         for i, near in zip(seeds, tree.query_ball_point(points[seeds], max_w)):
             near = np.asarray(near)
             near = near[is_candidate[near]]
-            u = -normals[i]  # closing direction from contact 0 into the object
             d = points[near] - points[i]
+            u = -normals[i]  # closing direction from contact 0 into the object
             s = d @ u
             perp = np.linalg.norm(d - s[:, None] * u, axis=1)
             ok = (s > cfg.min_width_m) & (perp < cfg.line_radius_m) & (normals[near] @ u > cos_max)
-            if not ok.any():
+            if ok.any():
+                # The nearest opposing surface along the line: the far side of the part the seed is on.
+                j = near[ok][np.argmin(s[ok])]
+                out.append((points[i], normals[i], points[j], normals[j], True))
                 continue
-            # The nearest opposing surface along the line: the far side of the part the seed is on.
-            j = near[ok][np.argmin(s[ok])]
-            first.append(i)
-            second.append(j)
-        if not first:
+            if abs(normals[i] @ up) > sin_side:
+                continue
+            u = u - (u @ up) * up
+            u /= np.linalg.norm(u)
+            s, v, lateral = d @ u, d @ up, d @ np.cross(u, up)
+            band = (np.abs(lateral) < cfg.line_radius_m) & (s > 0) & (v > -cfg.line_radius_m) & (v < max_w)
+            if np.count_nonzero(band) < 3:
+                continue
+            along = np.sort(s[band])
+            gaps = np.flatnonzero(np.diff(along) > cfg.max_gap_m)
+            if along[0] > cfg.max_gap_m:
+                continue  # nothing of the object next to the seed
+            extent = along[gaps[0]] if len(gaps) else along[-1]
+            if cfg.min_width_m < extent < max_w:
+                out.append((points[i], normals[i], points[i] + extent * u, u, False))
+        if not out:
             return None
-        return np.asarray(first), np.asarray(second)
+        p0, n0, p1, n1, observed = (np.asarray(col) for col in zip(*out))
+        return p0, n0, p1, n1, observed
 
-    def _grasps(self, points, normals, tree, i0, i1) -> GraspSet:
+    def _grasps(self, points, tree, up, table_offset, p0, n0, p1, n1, observed) -> GraspSet:
         cfg, g = self.config, self.gripper
-        p0, p1 = points[i0], points[i1]
+        # Rank the pairs by their friction need first: the approach does not change it, and the
+        # collision test of every approach and depth is the expensive part.
+        mu, _ = force_closure_mu(FingerContacts(
+            points=np.stack([p0, p1], axis=1), normals=np.stack([n0, n1], axis=1),
+            hit=np.ones((len(p0), 2), dtype=bool), object_id=np.zeros((len(p0), 2), dtype=np.int64),
+            start_inside=np.zeros((len(p0), 2), dtype=bool)))
+        pre = np.where(mu > 0, 1.3 - mu - cfg.inferred_penalty * ~observed, -np.inf)
+        order = [i for i in np.argsort(-pre, kind="stable") if np.isfinite(pre[i])][: cfg.max_pairs]
+        if not order:
+            return GraspSet.empty()
+        order = np.asarray(order)
+        p0, p1, mu, pre = p0[order], p1[order], mu[order], pre[order]
         axis = p1 - p0
         width = np.linalg.norm(axis, axis=1)
         y = axis / width[:, None]
         centre = 0.5 * (p0 + p1)
-        # Approach directions perpendicular to y, around the camera's view axis (+z of the ref frame).
-        view = np.array([0.0, 0.0, 1.0])
-        a0 = view - (y @ view)[:, None] * y
+        # Approach directions perpendicular to y, around straight down onto the table.
+        down = -up
+        a0 = down - (y @ down)[:, None] * y
         tilt_ok = np.linalg.norm(a0, axis=1) > 1e-3
         a0[~tilt_ok] = np.cross(y[~tilt_ok], [1.0, 0.0, 0.0])
         a0 /= np.linalg.norm(a0, axis=1, keepdims=True)
@@ -201,7 +275,7 @@ class ModelFreeEstimator:
         span = np.deg2rad(cfg.max_approach_angle_deg)
         angles = np.linspace(-span, span, cfg.approach_angles) if cfg.approach_angles > 1 else np.zeros(1)
         depths = np.asarray(cfg.depths_m)
-        n_pair, n_ang, n_dep = len(i0), len(angles), len(depths)
+        n_pair, n_ang, n_dep = len(p0), len(angles), len(depths)
         x = (np.cos(angles)[None, :, None] * a0[:, None, :] + np.sin(angles)[None, :, None] * b0[:, None, :])
         x = np.broadcast_to(x[:, :, None, :], (n_pair, n_ang, n_dep, 3)).reshape(-1, 3)
         yy = np.broadcast_to(y[:, None, None, :], (n_pair, n_ang, n_dep, 3)).reshape(-1, 3)
@@ -210,28 +284,29 @@ class ModelFreeEstimator:
         depth = np.tile(depths, n_pair * n_ang)
         open_w = np.minimum(width[pair] + cfg.width_margin_m, g.max_width_m)
         t = centre[pair]
-        # The gripper approaches opened to the grasp's width, so its boxes are tested at that opening.
-        counts = points_in_boxes(points, R, t, gripper_boxes(g, open_w, depth), tree)
-        blocked = counts[:, [BOX_LEFT, BOX_RIGHT, BOX_PALM, BOX_CORRIDOR]].sum(axis=1) > cfg.collision_points
-        keep = ~blocked & (counts[:, BOX_INNER] >= cfg.min_inner_points)
-        if not keep.any():
+        # The gripper approaches opened to the grasp's width, so its boxes are tested at that opening,
+        # grown by a margin for calibration and robot errors (the inner box is not grown).
+        boxes = gripper_boxes(g, open_w, depth)
+        m = cfg.collision_margin_m
+        boxes[:, :BOX_INNER, 0] -= m
+        boxes[:, :BOX_INNER, 1] += m
+        blocked = any_point_in_boxes(points, R, t, boxes[:, [BOX_LEFT, BOX_RIGHT, BOX_PALM, BOX_CORRIDOR]], tree)
+        if table_offset is not None:
+            # The lowest finger corner must clear the table (noise and calibration make the observed
+            # table points an unreliable test this close to it).
+            fingers = boxes[:, [BOX_LEFT, BOX_RIGHT]]
+            corners = np.stack(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij"), -1).reshape(-1, 3)
+            local = np.where(corners[None, None, :, :] == 0, fingers[:, :, None, 0], fingers[:, :, None, 1])
+            up_local = np.einsum("nji,j->ni", R, up)  # "up" in each grasp frame
+            height = np.einsum("nbkj,nj->nbk", local, up_local) + (t @ up + table_offset)[:, None, None]
+            blocked |= height.min(axis=(1, 2)) < cfg.table_clearance_m
+        free = np.flatnonzero(~blocked)
+        holds = any_point_in_boxes(points, R[free], t[free], boxes[free][:, [BOX_INNER]], tree)
+        keep = free[holds]
+        if len(keep) == 0:
             return GraspSet.empty()
-        k = np.flatnonzero(keep)
-        contacts = FingerContacts(
-            points=np.stack([p0[pair[k]], p1[pair[k]]], axis=1),
-            normals=np.stack([normals[i0[pair[k]]], normals[i1[pair[k]]]], axis=1),
-            hit=np.ones((len(k), 2), dtype=bool),
-            object_id=np.zeros((len(k), 2), dtype=np.int64),
-            start_inside=np.zeros((len(k), 2), dtype=bool),
-        )
-        mu, _ = force_closure_mu(contacts)
-        good = mu > 0
-        if not good.any():
-            return GraspSet.empty()
-        k, mu = k[good], mu[good]
-        # Lower required friction is better; among equals prefer approaches along the view axis
-        # (best observed) and deeper fingers (more contact area).
-        score = (1.3 - mu) + 0.6 * (R[k, 2, 0]) + 0.5 * depth[k]
-        grasps = GraspSet.create(score=score, width=open_w[k], rotation=R[k], translation=t[k], depth=depth[k],
-                                 height=g.height_m)
+        # Among equals prefer approaches straight down and deeper fingers (more contact area).
+        score = pre[pair[keep]] + 0.6 * (R[keep, :, 0] @ down) + 0.5 * depth[keep]
+        grasps = GraspSet.create(score=score, width=open_w[keep], rotation=R[keep], translation=t[keep],
+                                 depth=depth[keep], height=g.height_m)
         return grasps.nms().top_k(cfg.max_grasps)

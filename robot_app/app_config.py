@@ -38,6 +38,8 @@ class WorkspaceConfig:
         height_m: height above the table that still belongs to the workspace [m].
         min_object_height_m: points lower than this above the table count as table [m].
         min_object_points: fewer object points than this in the reference view means "empty".
+        crop_below_m: the clouds keep points this far below the table plane, so the estimator sees
+            the table despite depth and calibration errors [m].
     """
 
     center_base_m: tuple[float, float, float] = (0.45, 0.0, 0.0)
@@ -45,6 +47,7 @@ class WorkspaceConfig:
     height_m: float = 0.25
     min_object_height_m: float = 0.008
     min_object_points: int = 80
+    crop_below_m: float = 0.03
 
     def __post_init__(self) -> None:
         check(all(s > 0 for s in self.size_m), "size_m", f"must be > 0, got {list(self.size_m)}")
@@ -56,11 +59,12 @@ class WorkspaceConfig:
     def table_z_m(self) -> float:
         return self.center_base_m[2]
 
-    def box(self, margin_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """(lo, hi) corners (3,) in base of the workspace volume grown by ``margin_m`` in x/y."""
+    def box(self, margin_m: float = 0.0, below_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) corners (3,) in base of the workspace volume, grown by ``margin_m`` in x/y and
+        reaching ``below_m`` under the table plane."""
         c = np.asarray(self.center_base_m)
         half = np.array([self.size_m[0] / 2 + margin_m, self.size_m[1] / 2 + margin_m])
-        lo = np.array([c[0] - half[0], c[1] - half[1], c[2]])
+        lo = np.array([c[0] - half[0], c[1] - half[1], c[2] - below_m])
         hi = np.array([c[0] + half[0], c[1] + half[1], c[2] + self.height_m])
         return lo, hi
 

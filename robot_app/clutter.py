@@ -214,7 +214,8 @@ class ClutterRemoval:
 
     # -- perception ------------------------------------------------------------------------
     def _workspace_box(self) -> WorkspaceBox:
-        lo, hi = self.cfg.workspace.box(margin_m=self.cfg.selection.workspace_margin_m)
+        lo, hi = self.cfg.workspace.box(margin_m=self.cfg.selection.workspace_margin_m,
+                                        below_m=self.cfg.workspace.crop_below_m)
         return WorkspaceBox(lo, hi)
 
     def _capture(self, view: str, q: NDArray) -> tuple[RGBDFrame, NDArray]:

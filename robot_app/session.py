@@ -14,7 +14,7 @@ from pathlib import Path
 
 from robot_app.app_config import AppConfig
 from robot_app.backends.factory import Devices, make_devices
-from robot_app.clutter import ClutterRemoval, RunSummary
+from robot_app.clutter import ClutterRemoval, GraspEstimator, RunSummary
 from robot_app.estimators import make_estimator
 from robot_app.kinematics import RobotModel
 from robot_app.report import write_report
@@ -58,14 +58,19 @@ class Session:
 
 
 def open_session(cfg: AppConfig, *, run_dir: Path | None = None, seed: int | None = None,
-                 on_cycle: Callable[[dict], None] | None = None) -> Session:
-    """Build and connect everything for ``cfg``; on any failure, release what was opened."""
+                 on_cycle: Callable[[dict], None] | None = None, estimator: GraspEstimator | None = None,
+                 devices: Devices | None = None) -> Session:
+    """Build and connect everything for ``cfg``; on any failure, release what was opened.
+
+    ``estimator`` and ``devices`` replace the ones the config names (scripted estimators, other
+    device combinations in tests).
+    """
     model = RobotModel.from_config(cfg.robot_config)
-    estimator = make_estimator(cfg.estimator, model.gripper)
+    estimator = estimator or make_estimator(cfg.estimator, model.gripper)
     runlog = RunLog(run_dir or RunLog.new_run_dir(cfg.run_root))
     stack = contextlib.ExitStack()
     try:
-        devices = make_devices(cfg, model, seed=seed)
+        devices = devices or make_devices(cfg, model, seed=seed)
         for device in (devices.robot, devices.camera, devices.gripper):
             stack.enter_context(device)
         safety = SafetyLayer(model, cfg.safety, cfg.workspace)

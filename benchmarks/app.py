@@ -1,0 +1,82 @@
+"""Mock clutter-removal benchmark: declutter/grasp success over seeds, and cycle time by stage.
+
+    python benchmarks/app.py [--config configs/app/mock_demo.yaml] [--seeds 0-9]
+
+Every run uses the config's mock world (noise and camera-mount error as configured) with the
+scene seed replaced; the estimator is the config's.  Stage times are per cycle, averaged over all
+cycles of all runs: capture (moves to both views + frames), estimate, select+plan, execute.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+# Run as a script: its own folder gives _results, the repository root gives the packages.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from _results import write_section  # noqa: E402
+
+from robot_app.app_config import load_app_config  # noqa: E402
+from robot_app.backends.factory import parse_mock  # noqa: E402
+from robot_app.session import open_session  # noqa: E402
+
+
+def seed_list(text: str) -> list[int]:
+    if "-" in text:
+        a, b = text.split("-")
+        return list(range(int(a), int(b) + 1))
+    return [int(s) for s in text.split(",")]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--config", default="configs/app/mock_demo.yaml")
+    parser.add_argument("--seeds", default="0-9", help="e.g. 0-9 or 1,4,7")
+    args = parser.parse_args()
+    cfg = load_app_config(args.config)
+    rows, stages, cycles = [], {}, 0
+    successes = objects = attempts = 0
+    tmp = Path(tempfile.mkdtemp(prefix="crossgrasp-bench-"))
+    t0 = time.perf_counter()
+    for seed in seed_list(args.seeds):
+        with open_session(cfg, run_dir=tmp / f"seed_{seed}", seed=seed) as session:
+            s = session.run()
+        rows.append(f"| {seed} | {s.objects_at_start} | {s.successes} | {s.attempts} | {s.stop_reason} |")
+        print(rows[-1], flush=True)
+        successes += s.successes
+        objects += s.objects_at_start
+        attempts += s.attempts
+        cycles += s.cycles
+        for k, v in s.stage_time_s.items():
+            stages[k] = stages.get(k, 0.0) + v
+    shutil.rmtree(tmp)
+    dr = successes / objects
+    gsr = successes / attempts if attempts else float("nan")
+    per_cycle = {k: v / cycles for k, v in stages.items()}
+    mock = parse_mock(cfg.mock)
+    lines = [
+        f"- estimator: `{cfg.estimator.type}`; mock: depth noise {'on' if mock.depth_noise else 'off'}, "
+        f"camera-mount error {mock.mount_error_m * 1e3:.1f} mm / {mock.mount_error_deg} deg, "
+        f"friction mu {mock.friction_mu}, scene {mock.scene.layout} x {mock.scene.num_objects} "
+        f"({mock.scene.object_split} objects)",
+        f"- declutter rate **{100 * dr:.1f} %** ({successes}/{objects} objects), grasp success rate "
+        f"**{100 * gsr:.1f} %** ({successes}/{attempts} attempts), {len(rows)} seeded runs, "
+        f"{time.perf_counter() - t0:.0f} s wall",
+        "- mean time per cycle by stage [s]: " + ", ".join(f"{k} {v:.3f}" for k, v in sorted(per_cycle.items())),
+        "",
+        "| seed | objects | cleared | attempts | stop |",
+        "|---|---|---|---|---|",
+        *rows,
+    ]
+    print("\n".join(lines))
+    write_section("app", lines)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

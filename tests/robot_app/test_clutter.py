@@ -1,0 +1,140 @@
+"""The clutter-removal state machine end to end on the mock backend."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from estimator.geometry import viewpoint_to_rotation
+from estimator.grasp import GraspSet
+from robot_app.cli import main as cli_main
+from robot_app.clutter import State
+from robot_app.runlog import read_events
+from robot_app.session import open_session
+from tests.robot_app.app_helpers import REPO, TopObjectEstimator, app_config, cube_scene
+
+MOTION_STATES = [State.HOME, State.MOVE_REF, State.MOVE_AUX, State.PREGRASP, State.APPROACH, State.LIFT,
+                 State.PLACE]
+
+
+def run(cfg, tmp_path, estimator=None, name="run"):
+    with open_session(cfg, run_dir=tmp_path / name, estimator=estimator) as session:
+        summary = session.run()
+        world = session.devices.mock_world
+    return summary, world, read_events(tmp_path / name / "events.jsonl")
+
+
+def states(events):
+    return [e["state"] for e in events if e["kind"] == "state"]
+
+
+def test_one_cube_is_picked_and_the_run_ends_when_the_table_is_clear(tmp_path):
+    cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"))
+    summary, world, events = run(cfg, tmp_path, TopObjectEstimator())
+    assert summary.final_state == "DONE" and summary.stop_reason == "WORKSPACE_EMPTY"
+    assert (summary.objects_at_start, summary.successes, summary.attempts, summary.objects_left) == (1, 1, 1, 0)
+    assert summary.exit_code == 0 and world.removed == [102]
+    seq = states(events)
+    cycle = ["MOVE_REF", "CAPTURE_REF", "MOVE_AUX", "CAPTURE_AUX", "ESTIMATE", "SELECT", "PLAN", "PREGRASP",
+             "APPROACH", "CLOSE", "LIFT", "VERIFY", "PLACE"]
+    assert seq == ["INIT", "HOME", *cycle, "MOVE_REF", "CAPTURE_REF", "MOVE_AUX", "CAPTURE_AUX", "ESTIMATE", "DONE"]
+    run_dir = tmp_path / "run"
+    assert json.loads((run_dir / "summary.json").read_text())["successes"] == 1
+    report = (run_dir / "report.html").read_text()
+    assert report.count("<img") == 3 * 2 and "Cycle 0: SUCCESS" in report  # ref, aux, depth per cycle
+    assert (run_dir / "frames" / "cycle_000_aux.npz").exists()
+    assert GraspSet.from_array(np.load(run_dir / "candidates" / "cycle_000.npy")).score.tolist() == [0.5]
+    # Every trajectory the mock controller accepted passed the safety layer's checks too.
+    assert len(world.executed) == 7 + 2
+
+
+def test_empty_table_is_done_at_once(tmp_path):
+    cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"))
+    with open_session(cfg, run_dir=tmp_path / "run", estimator=TopObjectEstimator()) as session:
+        session.devices.mock_world.world.remove_object(102)
+        estimator = session.app.estimator
+        summary = session.run()
+    assert summary.final_state == "DONE" and summary.stop_reason == "WORKSPACE_EMPTY"
+    assert summary.attempts == 0 and estimator.calls == 0
+
+
+def test_unreachable_best_grasp_falls_through_to_the_next_candidate(tmp_path):
+    # Camera y is base -x in the reference view: this grasp lies on the table 1.05 m in front of the
+    # robot, beyond the CR5's 0.9 m reach; a wide workspace margin lets it through selection.
+    far = GraspSet.create(score=[0.9], width=0.05, rotation=viewpoint_to_rotation([[0.0, 0.0, 1.0]], [0.0]),
+                          translation=[[0.0, -0.6, 0.57]], depth=0.02)
+    cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"))
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, workspace_margin_m=1.0))
+    summary, _, events = run(cfg, tmp_path, TopObjectEstimator(extra=far))
+    rejected = [e for e in events if e["kind"] == "candidate_rejected"]
+    chosen = [e for e in events if e["kind"] == "chosen"]
+    assert rejected and rejected[0]["index"] == 0 and rejected[0]["cycle"] == 0
+    assert rejected[0]["reason"] == "IK_FAILED"
+    assert chosen[0]["index"] == 1 and summary.successes == 1
+
+
+def test_grasp_in_empty_space_slips_and_two_failures_end_the_run(tmp_path):
+    class Beside(TopObjectEstimator):
+        def predict(self, ref, aux=None, T_ref_aux=None):
+            g = super().predict(ref, aux, T_ref_aux)
+            return g.transformed(np.array([[1, 0, 0, 0.1], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]))
+
+    cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"))
+    summary, world, events = run(cfg, tmp_path, Beside())
+    assert summary.stop_reason == "CONSECUTIVE_FAILURES" and summary.attempts == 2 and summary.successes == 0
+    assert [e["outcome"] for e in events if e["kind"] == "attempt"] == ["SLIPPED", "SLIPPED"]
+    assert world.world.object_ids == (102,)  # a failed grasp leaves the object where it was
+
+
+@pytest.mark.parametrize("kind", ["alarm", "estop", "collision", "disconnect"])
+@pytest.mark.parametrize("call", range(1, len(MOTION_STATES) + 1))
+def test_robot_fault_in_every_motion_state_ends_in_safe_stop(tmp_path, kind, call):
+    cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"),
+                     faults=[{"kind": kind, "at_call": call}])
+    summary, world, events = run(cfg, tmp_path, TopObjectEstimator())
+    assert summary.final_state == "SAFE_STOP" and summary.exit_code == 1
+    assert MOTION_STATES[call - 1].value in summary.fault
+    assert len(world.executed) == call  # nothing moved after the fault
+    assert world.stops >= 1
+    seq = states(events)
+    assert seq[-2:] == [MOTION_STATES[call - 1].value, "SAFE_STOP"]
+    assert events[-1]["kind"] == "summary" and events[-1]["final_state"] == "SAFE_STOP"
+
+
+@pytest.mark.parametrize("read", [1, 2, 3])
+def test_camera_timeout_ends_in_safe_stop(tmp_path, read):
+    cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"),
+                     faults=[{"kind": "camera_timeout", "at_call": read}])
+    summary, world, events = run(cfg, tmp_path, TopObjectEstimator())
+    assert summary.final_state == "SAFE_STOP" and "CameraTimeout" in summary.fault
+    expected_state = ["CAPTURE_REF", "CAPTURE_AUX", "CAPTURE_REF"][read - 1]
+    assert states(events)[-2:] == [expected_state, "SAFE_STOP"]
+    executed = len(world.executed)
+    assert executed == [2, 3, 8][read - 1]  # no motion after the fault
+    assert events[-1]["kind"] == "summary"
+
+
+def test_cli_runs_the_demo_config_with_the_model_free_estimator(tmp_path, capsys):
+    scene = cube_scene(tmp_path / "scene.json")
+    text = (REPO / "configs" / "app" / "mock_demo.yaml").read_text()
+    text = text.replace("robot_config: ../robot/cr5.yaml", f"robot_config: {REPO / 'configs/robot/cr5.yaml'}")
+    text = text.replace("  seed: 3\n", f"  seed: 3\n  scene_file: {scene}\n", 1)
+    path = tmp_path / "demo.yaml"
+    path.write_text(text)
+    code = cli_main(["--config", str(path), "--run-dir", str(tmp_path / "cli")])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "model_free_antipodal" in out and "declutter rate" in out and "cycle  0: SUCCESS" in out
+    assert (tmp_path / "cli" / "report.html").exists()
+
+
+def test_cli_refuses_bad_configs_and_unconfirmed_real_robots(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(f"robot_config: {REPO / 'configs/robot/cr5.yaml'}\nstop: {{max_attempts: 0}}\n")
+    assert cli_main(["--config", str(bad)]) == 2
+    assert f"{bad}: stop.max_attempts: must be >= 1" in capsys.readouterr().err
+    assert cli_main(["--config", str(REPO / "configs/app/cr5_d435.yaml")]) == 2
+    assert "--confirm-real-robot" in capsys.readouterr().err
