@@ -108,9 +108,10 @@ def main() -> None:
                          f"({len(list((cpu_root / 'grasp_label').glob('*.npz')))} objects labelled) in "
                          f"{dt / 60:.1f} min with {args.workers} workers = {3600 * len(done) / dt:.0f} scenes/hour, "
                          f"{size:.0f} MB")
-            lines.append(f"- cpu preset extrapolated (x{args.cpu_shards}, an upper bound): "
-                         f"{args.cpu_shards * dt / 3600:.2f} h, ~{args.cpu_shards * size / 1e3:.1f} GB "
-                         f"({cpu.num_scenes} scenes x {cpu.views.count} views)")
+            if args.cpu_shards > 1:
+                lines.append(f"- cpu preset extrapolated (x{args.cpu_shards}, an upper bound): "
+                             f"{args.cpu_shards * dt / 3600:.2f} h, ~{args.cpu_shards * size / 1e3:.1f} GB "
+                             f"({cpu.num_scenes} scenes x {cpu.views.count} views)")
     print("\n".join(lines))
     write_section("data", lines)
 
