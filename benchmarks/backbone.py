@@ -190,30 +190,32 @@ def main() -> None:
     weights = torch.randn(coords.shape[0], 512)
 
     def train_step():
+        net.train()
         net.zero_grad(set_to_none=True)
         (net(SparseTensor(coords, feats)).feats * weights).sum().backward()
+        net.eval()
 
     a, b = torch.randn(8192, 256), torch.randn(256, 256)
-    peak_flop = 2 * 8192 * 256 * 256
+    peak_flop = 10 * 2 * 8192 * 256 * 256  # one "mm" job is ten products
 
-    def measure() -> tuple[dict, tuple[float, float], tuple[float, float]]:
-        with torch.no_grad():
-            fwd = timings(fns, args.runs)
-        net.train()
-        train = timings({"train": train_step}, args.runs)["train"]
-        net.eval()
-        mm = timings({"mm": lambda: torch.mm(a, b)}, 3 * args.runs)["mm"]
-        return fwd, train, mm
+    def no_grad(fn):
+        def run():
+            with torch.no_grad():
+                return fn()
+        return run
 
+    # All four take turns in one loop, so the ratios and the peak see the same machine load.
+    jobs = {"ours": no_grad(fns["ours"]), "spconv": no_grad(fns["spconv"]),
+            "mm": lambda: [torch.mm(a, b) for _ in range(10)], "train": train_step}
     with torch.no_grad():
         ours_out = fns["ours"]()
         scale = ours_out.abs().max().item()
         err_multi = (fns["spconv"]() - ours_out).abs().max().item() / scale
         torch.set_num_threads(1)  # spconv's CPU strided convolution races with more threads
         err_single = (fns["spconv"]() - ours_out).abs().max().item() / scale
-    fwd1, train1, mm1 = measure()
+    one = timings(jobs, args.runs)
     torch.set_num_threads(threads)
-    fwd2, train2, mm2 = measure()
+    two = timings(jobs, args.runs)
     t_vox = timings({"voxelize": lambda: voxelize(points, 0.005)}, args.runs)["voxelize"][0]
     flops = gemm_flops(net, SparseTensor(coords, feats))
     load_after = os.getloadavg()[0]
@@ -227,19 +229,21 @@ def main() -> None:
         f"(shared machine: 1-thread CPU time is the robust comparison, wall time varies with the load)",
         f"- output vs spconv (same weights, eval BN), max abs diff / max abs output: {err_single:.1e} with spconv "
         f"on 1 thread; {err_multi:.1e} with spconv on {threads} threads (its CPU strided conv races there)",
-        f"- forward, 1 thread, CPU time (no grad, kernel maps included): ours {fwd1['ours'][1]:.1f} ms, spconv "
-        f"{fwd1['spconv'][1]:.1f} ms, ratio ours/spconv = {fwd1['ours'][1] / fwd1['spconv'][1]:.2f} (goal <= 1.0)",
-        f"- forward, {threads} threads, wall time: ours {fwd2['ours'][0]:.1f} ms, spconv {fwd2['spconv'][0]:.1f} ms, "
-        f"ratio = {fwd2['ours'][0] / fwd2['spconv'][0]:.2f}",
-        f"- forward + backward (train mode): 1 thread {train1[1]:.1f} ms CPU, {threads} threads {train2[0]:.1f} ms "
-        f"wall (spconv's CPU backward fails)",
+        f"- forward, 1 thread, CPU time (no grad, kernel maps included): ours {one['ours'][1]:.1f} ms, spconv "
+        f"{one['spconv'][1]:.1f} ms, ratio ours/spconv = {one['ours'][1] / one['spconv'][1]:.2f} (goal <= 1.0)",
+        f"- forward, {threads} threads, wall time: ours {two['ours'][0]:.1f} ms, spconv {two['spconv'][0]:.1f} ms, "
+        f"ratio = {two['ours'][0] / two['spconv'][0]:.2f}",
+        f"- forward + backward (train mode): 1 thread {one['train'][1]:.1f} ms CPU, {threads} threads "
+        f"{two['train'][0]:.1f} ms wall (spconv's CPU backward fails)",
         f"- voxelize: {t_vox:.1f} ms wall",
         f"- GEMM work {flops / 1e9:.2f} GFLOP per forward (2 * pairs * C_in * C_out from the kernel maps); "
-        f"torch.mm peak (8192x256 @ 256x256): 1 thread {peak_flop / mm1[1] / 1e6:.0f} MFLOP/ms CPU, ours "
-        f"{rate(fwd1['ours'][1]):.0f} ({rate(fwd1['ours'][1]) * mm1[1] * 1e6 / peak_flop:.0%}); {threads} threads "
-        f"{peak_flop / mm2[0] / 1e6:.0f} MFLOP/ms wall, ours {rate(fwd2['ours'][0]):.0f} "
-        f"({rate(fwd2['ours'][0]) * mm2[0] * 1e6 / peak_flop:.0%})",
-        f"- timings: median of {args.runs} after one warm-up, ours and spconv taking turns",
+        f"forward throughput vs torch.mm (8192x256 @ 256x256) timed in the same loop: 1 thread (CPU time) "
+        f"{rate(one['ours'][1]):.0f} vs {peak_flop / one['mm'][1] / 1e6:.0f} MFLOP/ms "
+        f"({rate(one['ours'][1]) * one['mm'][1] * 1e6 / peak_flop:.0%}); {threads} threads (wall) "
+        f"{rate(two['ours'][0]):.0f} vs {peak_flop / two['mm'][0] / 1e6:.0f} MFLOP/ms "
+        f"({rate(two['ours'][0]) * two['mm'][0] * 1e6 / peak_flop:.0%})",
+        f"- timings: median of {args.runs} after one warm-up; ours, spconv, torch.mm and the training step take "
+        f"turns",
     ]
     print("\n".join(lines))
     write_section("backbone", lines)
