@@ -107,6 +107,7 @@ class SelectionConfig:
         workspace_margin_m: grasp centres may lie this far outside the workspace area.
         collision_check: test the approach against the observed cloud of both views.
         collision_voxel_m: the scene cloud is voxel-downsampled to this size for that test.
+        failed_grasp_radius_m: candidates this close to an earlier failed grasp are tried last.
     """
 
     max_candidates: int = 30
@@ -116,6 +117,7 @@ class SelectionConfig:
     workspace_margin_m: float = 0.02
     collision_check: bool = True
     collision_voxel_m: float = 0.004
+    failed_grasp_radius_m: float = 0.03
 
     def __post_init__(self) -> None:
         check(self.max_candidates >= 1, "max_candidates", "must be >= 1")
@@ -125,14 +127,23 @@ class SelectionConfig:
 
 @dataclass(frozen=True)
 class StopConfig:
-    """When a run ends (VGN protocol: two consecutive failures)."""
+    """When a run ends (VGN protocol: two consecutive failures, or no grasp).
+
+    Attributes:
+        max_attempts: grasp attempts before the run ends.
+        max_consecutive_failures: failed attempts in a row that end the run.
+        max_cycles_without_grasp: cycles in a row whose observation gave no valid grasp that end the
+            run (1 = VGN's rule; more re-observes, since every frame's noise differs).
+    """
 
     max_attempts: int = 20
     max_consecutive_failures: int = 2
+    max_cycles_without_grasp: int = 1
 
     def __post_init__(self) -> None:
         check(self.max_attempts >= 1, "max_attempts", "must be >= 1")
         check(self.max_consecutive_failures >= 1, "max_consecutive_failures", "must be >= 1")
+        check(self.max_cycles_without_grasp >= 1, "max_cycles_without_grasp", "must be >= 1")
 
 
 @dataclass(frozen=True)

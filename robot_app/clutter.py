@@ -138,7 +138,9 @@ class _Counters:
     attempts: int = 0
     successes: int = 0
     consecutive_failures: int = 0
+    cycles_without_grasp: int = 0
     cycles: int = 0
+    failed_grasps: list = field(default_factory=list)
     stage_time_s: dict[str, float] = field(default_factory=lambda: defaultdict(float))
 
 
@@ -264,7 +266,8 @@ class ClutterRemoval:
         """The first candidate (best score first) that passes the filters and plans, or None."""
         grasps_base = grasps_ref.transformed(views.T_base_ref)
         with self._enter(State.SELECT):
-            ranked, rejected = select_candidates(grasps_base, self.model.gripper, self.cfg)
+            failed = np.array(self._n.failed_grasps).reshape(-1, 3)
+            ranked, rejected = select_candidates(grasps_base, self.model.gripper, self.cfg, failed)
             scene = downsample(scene_base, self.cfg.selection.collision_voxel_m) if self.cfg.selection.collision_check \
                 else None
         self.log.event("candidates", cycle=self._n.cycles, total=len(grasps_ref), passed=len(ranked),
@@ -329,8 +332,12 @@ class ClutterRemoval:
             scene_base = np.concatenate([scene_base, transform_points(views.T_base_aux, aux_cloud)])
         chosen = self._select_and_plan(grasps, views, scene_base)
         if chosen is None:
-            self.log.event("no_valid_grasp", cycle=n.cycles)
-            return StopReason.NO_VALID_GRASP
+            n.cycles_without_grasp += 1
+            self.log.event("no_valid_grasp", cycle=n.cycles, in_a_row=n.cycles_without_grasp)
+            if n.cycles_without_grasp >= self.cfg.stop.max_cycles_without_grasp:
+                return StopReason.NO_VALID_GRASP
+            return None
+        n.cycles_without_grasp = 0
         index, plan, T_base_grasp = chosen
         self.log.event("chosen", cycle=n.cycles, index=index, score=float(grasps.score[index]),
                        width_m=float(grasps.width[index]), T_base_grasp=T_base_grasp)
@@ -341,6 +348,7 @@ class ClutterRemoval:
             n.consecutive_failures = 0
         else:
             n.consecutive_failures += 1
+            n.failed_grasps.append(T_base_grasp[:3, 3].copy())
         record = {"cycle": n.cycles, "outcome": outcome.name, "attempts": n.attempts, "successes": n.successes,
                   "candidates": len(grasps), "chosen": index}
         self.log.event("attempt", **record)

@@ -50,14 +50,18 @@ def downsample(points: NDArray, voxel_m: float) -> NDArray[np.float64]:
     return np.asarray(points)[np.sort(first)]
 
 
-def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppConfig
-                      ) -> tuple[list[tuple[int, NDArray[np.float64]]], Counter]:
+def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppConfig,
+                      failed_base: NDArray | None = None) -> tuple[list[tuple[int, NDArray[np.float64]]], Counter]:
     """Candidates that pass the cheap filters, best score first.
 
     Args:
         grasps_base: the estimator's grasps moved into the base frame.
         gripper: the gripper model (opening).
         cfg: the app config (selection and workspace sections).
+        failed_base: (F, 3) execution positions (``execution_pose``) of grasps that failed earlier in
+            the run; candidates within
+            ``selection.failed_grasp_radius_m`` of one go after all others, so a failure is not
+            simply repeated.
 
     Returns:
         ([(index into grasps_base, T_base_grasp for planning)], Counter of rejections by reason).
@@ -78,4 +82,9 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
             rejected[CandidateRejection.TILT] += 1
         else:
             out.append((int(i), execution_pose(grasps_base, int(i))))
+    if failed_base is not None and len(failed_base) and out:
+        t = np.array([T[:3, 3] for _, T in out])
+        near = np.min(np.linalg.norm(t[:, None] - np.asarray(failed_base)[None], axis=2), axis=1)
+        retry = near < sel.failed_grasp_radius_m
+        out = [c for c, r in zip(out, retry) if not r] + [c for c, r in zip(out, retry) if r]
     return out, rejected

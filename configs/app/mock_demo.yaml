@@ -23,5 +23,6 @@ observation:
 stop:
   max_attempts: 12
   max_consecutive_failures: 2
+  max_cycles_without_grasp: 2   # look again once: every frame's depth noise differs
 drop_q_rad: [-1.2, 0.1, -1.8, -1.0, 1.5708, 0.0]
 run_root: runs
