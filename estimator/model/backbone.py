@@ -18,10 +18,10 @@ from estimator.model.sparse import (
     SparseConv3d,
     SparseConvTranspose3d,
     SparseTensor,
-    _pack,
-    _unpack,
     cat,
+    pack_keys,
     relu,
+    unpack_keys,
 )
 
 INIT_DIM = 32
@@ -54,8 +54,8 @@ def voxelize(points: Tensor, voxel_size: float = 0.005) -> tuple[SparseTensor, T
     if bool((grid.abs() >= COORD_LIMIT).any()):
         raise ValueError(f"points beyond {COORD_LIMIT * voxel_size:.1f} m at voxel {voxel_size} m")
     batch = torch.arange(b, device=points.device).repeat_interleave(n)
-    keys, inverse = torch.unique(_pack(batch, grid.long()), sorted=True, return_inverse=True)
-    coords = _unpack(keys)
+    keys, inverse = torch.unique(pack_keys(batch, grid.long()), sorted=True, return_inverse=True)
+    coords = unpack_keys(keys)
     manager = CoordinateManager(coords, stride=1)
     feats = torch.ones(coords.shape[0], 3, dtype=points.dtype, device=points.device)
     return SparseTensor(manager.coords(1), feats, 1, manager), inverse
@@ -160,10 +160,11 @@ class ResUNet14(nn.Module):
     def forward_points(self, points: Tensor) -> Tensor:
         """Per-point features: points (B, N, 3) metres -> (B, N, out_channels), each point gets its voxel's feature.
 
-        The B clouds are voxelized separately (each keeps its own frame) but share one forward pass, so batch-norm
-        statistics in training mode are taken over all of them.
+        Voxel input features are all ones (``in_channels`` of them), as in GSNet. The B clouds are voxelized
+        separately (each keeps its own frame) but share one forward pass, so batch-norm statistics in training mode
+        are taken over all of them.
         """
         x, inverse = voxelize(points, self.voxel_size)
-        x = x.replace(x.feats.to(self.final.kernel.dtype))
+        x = x.replace(x.feats.new_ones(x.feats.shape[0], self.in_channels, dtype=self.final.kernel.dtype))
         feats = self(x).feats
         return feats.index_select(0, inverse).view(points.shape[0], points.shape[1], -1)

@@ -30,7 +30,7 @@ _GROUP_FLOATS = 1 << 20  # gathered rows + products per gather-GEMM-scatter grou
 _QUERY_BUDGET = 1 << 23  # neighbour candidates per chunk of query voxels (bounds memory for large clouds)
 
 
-def _pack(batch: Tensor, grid: Tensor) -> Tensor:
+def pack_keys(batch: Tensor, grid: Tensor) -> Tensor:
     """Pack batch (M,) and grid coordinates (M, 3) int64 into sortable int64 keys (M,).
 
     Fields are biased to be non-negative, so adding ``_offset_key(d)`` to a key gives the key of ``grid + d``.
@@ -39,8 +39,8 @@ def _pack(batch: Tensor, grid: Tensor) -> Tensor:
     return (((batch << FIELD_BITS | g[:, 0]) << FIELD_BITS | g[:, 1]) << FIELD_BITS) | g[:, 2]
 
 
-def _unpack(keys: Tensor) -> Tensor:
-    """Inverse of :func:`_pack`: keys (M,) -> [batch, x, y, z] (M, 4) int64 grid coordinates."""
+def unpack_keys(keys: Tensor) -> Tensor:
+    """Inverse of :func:`pack_keys`: keys (M,) -> [batch, x, y, z] (M, 4) int64 grid coordinates."""
     z = (keys & _MASK) - _HALF
     y = ((keys >> FIELD_BITS) & _MASK) - _HALF
     x = ((keys >> (2 * FIELD_BITS)) & _MASK) - _HALF
@@ -124,7 +124,7 @@ class CoordinateManager:
             raise ValueError(f"grid coordinates must satisfy |coord / stride| < {COORD_LIMIT}")
         if bool(((coords[:, 0] < 0) | (coords[:, 0] >= BATCH_LIMIT)).any()):
             raise ValueError(f"batch indices must lie in [0, {BATCH_LIMIT})")
-        keys = _pack(coords[:, 0], grid)
+        keys = pack_keys(coords[:, 0], grid)
         order = None
         if keys.numel() > 1 and not bool((keys[1:] > keys[:-1]).all()):
             keys, order = torch.sort(keys)
@@ -153,8 +153,8 @@ class CoordinateManager:
             coarse_stride = 2 * stride
             grid = _floor_div(fine.coords[:, 1:], stride)
             coarse_grid = _floor_div(grid, 2)
-            ukeys, parent = torch.unique(_pack(fine.coords[:, 0], coarse_grid), sorted=True, return_inverse=True)
-            coarse = _unpack(ukeys)
+            ukeys, parent = torch.unique(pack_keys(fine.coords[:, 0], coarse_grid), sorted=True, return_inverse=True)
+            coarse = unpack_keys(ukeys)
             coarse[:, 1:] *= coarse_stride
             self._levels[coarse_stride] = _Level(coarse, ukeys, None)
             bits = grid - 2 * coarse_grid  # which corner of its 2x2x2 cell each fine voxel sits in: input = out + bit*s

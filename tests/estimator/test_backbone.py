@@ -58,6 +58,15 @@ def test_width_multiplier_scales_internal_channels_only():
     assert shapes["final.kernel"] == (48, 512)
 
 
+def test_forward_points_feeds_ones_of_in_channels():
+    net = ResUNet14(in_channels=1, out_channels=4, width_multiplier=0.125).eval()
+    gen = torch.Generator().manual_seed(4)
+    with torch.no_grad():
+        feats = net.forward_points(tabletop(gen, 300)[None])
+    assert net.conv0p1s1.kernel.shape == (125, 1, 4)
+    assert feats.shape == (1, 300, 4) and bool(torch.isfinite(feats).all())
+
+
 def test_voxelize_floors_and_deduplicates_per_batch_item():
     points = torch.tensor([[[0.001, 0.002, 0.003], [0.004, 0.0, 0.0], [-0.001, 0.011, 0.0]],
                            [[0.001, 0.002, 0.003], [0.0151, -0.0049, 0.0], [0.0152, -0.0001, 0.0]]])
