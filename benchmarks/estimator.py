@@ -8,7 +8,9 @@ CUDA when available) a child process builds a randomly initialised estimator who
 head is biased so that every point is a seed candidate (the full seed count: the realistic
 worst case for a trained model) and its widths near 6 cm, then times ``predict(ref, aux, T_ref_aux)`` on a synthetic
 tabletop seen from a top and a side view (after one warm-up call; median of ``--runs``) and
-the network forward pass alone.  As a same-run reference it also times the single-view
+the network forward pass alone (wall time, default torch threads), and on CPU also the
+process CPU time of ``predict`` on one thread, which hardly depends on the load of this
+shared machine.  As a same-run reference it also times the single-view
 network (``fusion: none``) of the same size, its calls interleaved with the two-view ones so
 both see the same machine load.  Memory, in a fresh process per network: the peak of one
 predict call above the process with the model loaded (max RSS on CPU,
@@ -103,7 +105,7 @@ def _time_child(config_name: str, device: str, runs: int, queue) -> None:
               torch.as_tensor(aux[:n], dtype=torch.float32, device=dev)[None],
               torch.as_tensor(T, dtype=torch.float32, device=dev))
     sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
-    times = {(f, k): [] for f in ests for k in ("predict", "forward")}
+    times = {(f, k): [] for f in ests for k in ("predict", "forward", "cpu1")}
     grasps = {}
     for est in ests.values():
         est.predict(ref, aux, T)  # warm-up
@@ -118,6 +120,16 @@ def _time_child(config_name: str, device: str, runs: int, queue) -> None:
                 est.model(*net_in) if fusion == "post" else est.model(net_in[0])
                 sync()
                 times[fusion, "forward"].append(time.perf_counter() - t)
+    if device == "cpu":
+        # CPU time of one thread hardly depends on how many other processes share the cores
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        for _ in range(runs):
+            for fusion, est in ests.items():
+                t = time.process_time()
+                est.predict(ref, aux, T)
+                times[fusion, "cpu1"].append(time.process_time() - t)
+        torch.set_num_threads(threads)
     queue.put({
         fusion: {
             "config": config_name, "device": device, "fusion": fusion, "points": n,
@@ -125,6 +137,7 @@ def _time_child(config_name: str, device: str, runs: int, queue) -> None:
             "params_m": sum(p.numel() for p in est.model.parameters()) / 1e6,
             "predict_s": statistics.median(times[fusion, "predict"]),
             "forward_s": statistics.median(times[fusion, "forward"]), "grasps": grasps[fusion],
+            "predict_cpu1_s": statistics.median(times[fusion, "cpu1"]) if device == "cpu" else None,
         } for fusion, est in ests.items()
     })
 
@@ -179,22 +192,25 @@ def main() -> None:
         "Synthetic tabletop, ref view 0.6 m above, aux view to the side; median of "
         f"{args.runs} calls after a warm-up, post and none calls interleaved. `post` = two-view cross-view network, "
         "`none` = single-view GSNet network of the same size on the ref view (same-run reference). predict = crop + "
-        "sampling + network + decode + collision filter + NMS + top-k; forward = network alone; memory = peak of "
+        "sampling + network + decode + collision filter + NMS + top-k; forward = network alone; 1-thread CPU = process "
+        "CPU time of predict with torch on one thread (robust to machine load); memory = peak of "
         "one predict call above the process with the model loaded (CPU: max RSS; CUDA: max memory allocated).",
         "",
         f"1-min load average {load_before[0]:.1f} at the start and {os.getloadavg()[0]:.1f} at the end on "
         f"{os.cpu_count()} cores (this machine is shared: timings vary several-fold between runs).",
         "",
-        "| config | device | fusion | points/view | seeds | params [M] | predict [s] | forward [s] | "
-        "post/none predict | memory [MB] | grasps |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| config | device | fusion | points/view | seeds | params [M] | predict wall [s] | forward wall [s] | "
+        "predict 1-thread CPU [s] | post/none (1-thread CPU; CUDA: wall) | memory [MB] | grasps |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         ref = next(x for x in rows if x["config"] == r["config"] and x["device"] == r["device"]
                    and x["fusion"] == "none")
+        key = "predict_cpu1_s" if r["device"] == "cpu" else "predict_s"
+        cpu1 = f"{r['predict_cpu1_s']:.3f}" if r["predict_cpu1_s"] is not None else "-"
         lines.append(
             f"| {r['config']} | {r['device']} | {r['fusion']} | {r['points']} | {r['seeds']} | {r['params_m']:.2f} | "
-            f"{r['predict_s']:.3f} | {r['forward_s']:.3f} | {r['predict_s'] / ref['predict_s']:.2f} | "
+            f"{r['predict_s']:.3f} | {r['forward_s']:.3f} | {cpu1} | {r[key] / ref[key]:.2f} | "
             f"{r['memory_mb']:.0f} | {r['grasps']} |")
     print("\n".join(lines))
     if not args.no_write:
