@@ -33,7 +33,7 @@ from calibration.mock import MockCalibrationConfig, mock_app_config
 from calibration.poses import PoseSetConfig
 from calibration.procedure import CalibrationError, CalibrationOutcome, run_calibration, solve_capture
 from calibration.solve import DegeneratePoseSetError
-from estimator.config import ConfigError, check, load_config
+from estimator.config import ConfigError, check, load_config, resolve_path
 
 __all__ = ["CalibrationConfig", "DEFAULT_CONFIG", "load_calibration_config", "main"]
 
@@ -94,9 +94,7 @@ def load_calibration_config(path: str | Path) -> CalibrationConfig:
     base = path.resolve().parent
 
     def resolve(p: Path | None) -> Path | None:
-        if p is None or p.is_absolute():
-            return p
-        return (base / p).resolve()
+        return resolve_path(p, base)
 
     robot_config = resolve(cfg.robot_config)
     if not robot_config.is_file():

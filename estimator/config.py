@@ -25,7 +25,7 @@ import yaml
 
 T = TypeVar("T")
 
-__all__ = ["ConfigError", "check", "from_dict", "load_config", "load_yaml", "to_dict"]
+__all__ = ["ConfigError", "check", "from_dict", "load_config", "load_yaml", "resolve_path", "to_dict"]
 
 
 class ConfigError(ValueError):
@@ -56,6 +56,16 @@ def load_yaml(path: str | Path) -> Any:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigError(f"invalid YAML: {exc}", source=str(path)) from exc
+
+
+def resolve_path(path: str | Path | None, base_dir: str | Path | None) -> Path | None:
+    """A path from a config file: absolute as given, relative ones against ``base_dir`` (the file's folder)."""
+    if path is None:
+        return None
+    path = Path(path)
+    if path.is_absolute() or base_dir is None:
+        return path
+    return (Path(base_dir) / path).resolve()
 
 
 def load_config(path: str | Path, cls: type[T]) -> T:

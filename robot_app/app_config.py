@@ -14,7 +14,7 @@ from typing import Literal
 
 import numpy as np
 
-from estimator.config import ConfigError, check, load_config
+from estimator.config import ConfigError, check, load_config, resolve_path
 
 __all__ = [
     "AppConfig",
@@ -270,9 +270,7 @@ def load_app_config(path: str | Path) -> AppConfig:
     base = path.resolve().parent
 
     def resolve(p: Path | None) -> Path | None:
-        if p is None or p.is_absolute():
-            return p
-        return (base / p).resolve()
+        return resolve_path(p, base)
 
     robot_config = resolve(cfg.robot_config)
     if not robot_config.exists():

@@ -22,8 +22,7 @@ import numpy as np
 import open3d as o3d
 from numpy.typing import ArrayLike, NDArray
 
-from estimator.config import check
-from estimator.geometry import invert
+from estimator.geometry import PinholeCamera, invert
 
 __all__ = [
     "BACKGROUND_ID",
@@ -45,73 +44,6 @@ _AMBIENT = 0.3
 
 class CameraInsideObjectError(ValueError):
     """The camera origin lies inside an object or the table, so the render would be meaningless."""
-
-
-@dataclass(frozen=True)
-class PinholeCamera:
-    """A pinhole camera: image size [px] and intrinsics [px], OpenCV convention.
-
-    Attributes:
-        width, height: image size [px].
-        fx, fy: focal lengths [px].
-        cx, cy: principal point [px] (pixel centres at integer coordinates).
-    """
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    def __post_init__(self) -> None:
-        check(self.width > 0 and self.height > 0, "width",
-              f"image size must be positive, got {self.width}x{self.height}")
-        check(self.fx > 0 and self.fy > 0, "fx", f"focal lengths must be > 0, got fx={self.fx}, fy={self.fy}")
-        check(np.isfinite([self.fx, self.fy, self.cx, self.cy]).all(), "fx", "intrinsics must be finite")
-        check(0 <= self.cx < self.width and 0 <= self.cy < self.height, "cx",
-              f"principal point ({self.cx}, {self.cy}) is outside the {self.width}x{self.height} image")
-
-    @classmethod
-    def d435_1280x720(cls) -> PinholeCamera:
-        """The D435 colour stream at 1280x720 (GraspNet-1Billion's RealSense intrinsics)."""
-        return cls(1280, 720, 927.17, 927.37, 651.32, 349.62)
-
-    @classmethod
-    def d435_640x480(cls) -> PinholeCamera:
-        """The D435 colour stream at 640x480: the centre 960x720 crop of 1280x720, scaled by 2/3."""
-        hd = cls.d435_1280x720()
-        s = 2.0 / 3.0
-        return cls(640, 480, hd.fx * s, hd.fy * s, (hd.cx - 160.0) * s, hd.cy * s)
-
-    @classmethod
-    def from_matrix(cls, K: ArrayLike, width: int, height: int) -> PinholeCamera:
-        """From a (3, 3) intrinsic matrix and the image size."""
-        K = np.asarray(K, dtype=np.float64)
-        if K.shape != (3, 3):
-            raise ValueError(f"intrinsic matrix must be (3, 3), got {K.shape}")
-        return cls(int(width), int(height), float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
-
-    @property
-    def K(self) -> NDArray[np.float64]:
-        """(3, 3) intrinsic matrix."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    def ray_directions(self) -> NDArray[np.float32]:
-        """(H, W, 3) per-pixel ray directions in the camera frame with z = 1 (read-only, cached)."""
-        return _ray_directions(self)
-
-
-@lru_cache(maxsize=8)
-def _ray_directions(camera: PinholeCamera) -> NDArray[np.float32]:
-    u = (np.arange(camera.width, dtype=np.float64) - camera.cx) / camera.fx
-    v = (np.arange(camera.height, dtype=np.float64) - camera.cy) / camera.fy
-    d = np.empty((camera.height, camera.width, 3), dtype=np.float32)
-    d[..., 0] = u[None, :]
-    d[..., 1] = v[:, None]
-    d[..., 2] = 1.0
-    d.setflags(write=False)
-    return d
 
 
 def look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) -> NDArray[np.float64]:

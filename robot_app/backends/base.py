@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from estimator.geometry import PinholeCamera
 from robot_app.trajectory import Trajectory
 
 __all__ = [
@@ -100,34 +101,9 @@ class GripperError(BackendError):
 
 
 # --- data -------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class CameraIntrinsics:
-    """Pinhole intrinsics of an image ``width`` x ``height`` [px]; fx, fy, cx, cy in pixels."""
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    def __post_init__(self) -> None:
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"CameraIntrinsics: image size must be positive, got {self.width}x{self.height}")
-        if not (self.fx > 0 and self.fy > 0):
-            raise ValueError(f"CameraIntrinsics: focal lengths must be > 0, got fx={self.fx}, fy={self.fy}")
-        if not (0 <= self.cx <= self.width and 0 <= self.cy <= self.height):
-            raise ValueError(f"CameraIntrinsics: principal point ({self.cx}, {self.cy}) outside the image")
-
-    @property
-    def K(self) -> NDArray[np.float64]:
-        """(3, 3) camera matrix."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    @classmethod
-    def from_K(cls, K: NDArray[np.float64], width: int, height: int) -> CameraIntrinsics:
-        K = np.asarray(K, dtype=np.float64)
-        return cls(width, height, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
+# Pinhole intrinsics of an image [px] (width, height, fx, fy, cx, cy; ``.K``): the estimator's type,
+# so frames go to the estimator and the synthetic renderer without conversion.
+CameraIntrinsics = PinholeCamera
 
 
 @dataclass(frozen=True)

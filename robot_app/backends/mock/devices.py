@@ -28,15 +28,14 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from estimator.geometry import invert, make_transform
+from estimator.config import resolve_path
+from estimator.geometry import PinholeCamera, invert, make_transform
 from estimator.synthetic.board_render import render_plane_texture
 from estimator.synthetic.objects import ObjectLibrary
-from estimator.synthetic.render import PinholeCamera
 from estimator.synthetic.scenes import Scene, generate_scene
 from estimator.synthetic.world import World
 from robot_app.backends.base import (
     Camera,
-    CameraIntrinsics,
     CameraTimeout,
     DeviceNotConnectedError,
     GraspResult,
@@ -117,8 +116,7 @@ class MockWorld:
         rng = np.random.default_rng(config.seed)
         library = library or ObjectLibrary()
         if config.scene_file is not None:
-            path = Path(config.scene_file)
-            scene = Scene.load(path if path.is_absolute() or base_dir is None else base_dir / path)
+            scene = Scene.load(resolve_path(config.scene_file, base_dir))
         else:
             scene = generate_scene(library, config.scene, seed=config.seed)
         camera = PinholeCamera.d435_640x480() if config.image_size == "640x480" else PinholeCamera.d435_1280x720()
@@ -225,13 +223,11 @@ class MockCamera(_MockDevice, Camera):
     def __init__(self, shared: MockWorld, base_dir: Path | None = None) -> None:
         super().__init__(shared)
         self._rng = np.random.default_rng(shared.config.seed + 1)
-        cam = shared.camera
-        self._intrinsics = CameraIntrinsics(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy)
+        self._intrinsics = shared.camera
         self._board = None
         board = shared.config.board
         if board is not None:
-            path = Path(board.image)
-            path = path if path.is_absolute() or base_dir is None else base_dir / path
+            path = resolve_path(board.image, base_dir)
             image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
             if image is None:
                 raise FileNotFoundError(f"mock board image not found or unreadable: {path}")
@@ -240,7 +236,7 @@ class MockCamera(_MockDevice, Camera):
             self._board = (image, tuple(board.size_m), T)
 
     @property
-    def intrinsics(self) -> CameraIntrinsics:
+    def intrinsics(self) -> PinholeCamera:
         return self._intrinsics
 
     def read(self, timeout_s: float = 5.0) -> RGBDFrame:
