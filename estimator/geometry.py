@@ -23,12 +23,14 @@ __all__ = [
     "PinholeCamera",
     "generate_views",
     "invert",
+    "look_at",
     "make_transform",
     "matrix_from_quat_xyzw",
     "quat_xyzw_from_matrix",
     "rotation_angle",
     "transform_points",
     "viewpoint_to_rotation",
+    "voxel_first_indices",
     "rot_x",
     "rot_y",
     "rot_z",
@@ -95,6 +97,36 @@ def rot_y(angle_rad: float) -> NDArray[np.float64]:
 def rot_z(angle_rad: float) -> NDArray[np.float64]:
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) -> NDArray[np.float64]:
+    """(4, 4) ``T_world_camera`` of an OpenCV camera at ``eye`` looking at ``target``.
+
+    Camera z points at the target, x is ``z cross up`` (right in the image), y = z cross x (down).
+    """
+    eye = np.asarray(eye, dtype=np.float64)
+    z = np.asarray(target, dtype=np.float64) - eye
+    if np.linalg.norm(z) < 1e-9:
+        raise ValueError("look_at: eye and target coincide")
+    z /= np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up, dtype=np.float64))
+    if np.linalg.norm(x) < 1e-9:
+        raise ValueError("look_at: viewing direction is parallel to up; pass another up vector")
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, y, z], axis=1)
+    T[:3, 3] = eye
+    return T
+
+
+def voxel_first_indices(points: ArrayLike, voxel_m: float) -> NDArray[np.int64]:
+    """Indices (ascending) of the first point of ``points`` (N, 3) in each occupied voxel of side ``voxel_m``."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(p) == 0:
+        return np.zeros(0, dtype=np.int64)
+    _, first = np.unique(np.floor(p / voxel_m).astype(np.int64), axis=0, return_index=True)
+    return np.sort(first)
 
 
 def generate_views(n: int = NUM_VIEWS, phi: float = GOLDEN_PHI, radius: float = 1.0) -> NDArray[np.float64]:

@@ -36,7 +36,7 @@ from estimator.analysis import (
     gripper_boxes,
 )
 from estimator.config import check
-from estimator.geometry import transform_points
+from estimator.geometry import transform_points, voxel_first_indices
 from estimator.grasp import GraspSet
 from estimator.gripper import GripperConfig
 
@@ -154,7 +154,7 @@ class ModelFreeEstimator:
         pts, nrm, tab = [], [], []
         plane = None
         for p, eye in views:
-            p = self._downsample(p)
+            p = p[voxel_first_indices(p, self.config.voxel_m)]
             if len(p) < self.config.normal_neighbours:
                 continue
             mask, up, offset = self._table(p)
@@ -165,18 +165,9 @@ class ModelFreeEstimator:
         if not pts:
             return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool), np.array([0.0, 0.0, -1.0]), None
         points, normals, table = np.concatenate(pts), np.concatenate(nrm), np.concatenate(tab)
-        keep = self._downsample(points, return_index=True)
+        keep = voxel_first_indices(points, self.config.voxel_m)
         up, offset = plane if plane is not None else (np.array([0.0, 0.0, -1.0]), None)
         return points[keep], normals[keep], table[keep], up, offset
-
-    def _downsample(self, points: NDArray, return_index: bool = False) -> NDArray:
-        """First point per voxel of size ``voxel_m`` (or its indices), in input order."""
-        if len(points) == 0:
-            return np.zeros(0, dtype=np.int64) if return_index else points
-        keys = np.floor(points / self.config.voxel_m).astype(np.int64)
-        _, first = np.unique(keys, axis=0, return_index=True)
-        first = np.sort(first)
-        return first if return_index else points[first]
 
     def _table(self, points: NDArray) -> tuple[NDArray[np.bool_], NDArray[np.float64], float | None]:
         """(inliers of the dominant plane if it is large (the table), unit "up": its normal toward the

@@ -30,16 +30,16 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from estimator.geometry import transform_points
+from estimator.geometry import look_at, transform_points, voxel_first_indices
 from estimator.grasp import GraspSet
 from robot_app.app_config import AppConfig
 from robot_app.backends.base import BackendError, Camera, Gripper, RGBDFrame, Robot
 from robot_app.kinematics import RobotModel
-from robot_app.observation import WorkspaceBox, camera_to_flange_target, depth_to_points, look_at
+from robot_app.observation import camera_to_flange_target, depth_to_points
 from robot_app.planning import GraspPlan, PlanFailure, plan_grasp, plan_joint_move
 from robot_app.runlog import RunLog
 from robot_app.safety import SafetyViolation
-from robot_app.selection import CandidateRejection, downsample, select_candidates
+from robot_app.selection import CandidateRejection, select_candidates
 
 __all__ = ["AttemptOutcome", "ClutterRemoval", "GraspEstimator", "RunSummary", "State", "StopReason"]
 
@@ -215,26 +215,23 @@ class ClutterRemoval:
         raise _Fault("no auxiliary observation pose is reachable: check observation.aux_offsets_m")
 
     # -- perception ------------------------------------------------------------------------
-    def _workspace_box(self) -> WorkspaceBox:
-        lo, hi = self.cfg.workspace.box(margin_m=self.cfg.selection.workspace_margin_m,
-                                        below_m=self.cfg.workspace.crop_below_m)
-        return WorkspaceBox(lo, hi)
-
-    def _capture(self, view: str, q: NDArray) -> tuple[RGBDFrame, NDArray]:
+    def _capture(self, view: str) -> tuple[RGBDFrame, NDArray, NDArray]:
+        """(frame, measured joints, T_base_camera from them): the pose the arm really reached."""
         frame = self.camera.read(timeout_s=5.0)
         q_meas = self.robot.joint_positions()
         T_base_camera = self.model.fk(q_meas, "camera")
         self.log.save_frame(self._n.cycles, view, frame.color, frame.depth_m, frame.intrinsics.K, T_base_camera)
-        return frame, T_base_camera
+        return frame, q_meas, T_base_camera
 
     def _clouds(self, views: _Views) -> tuple[NDArray, NDArray | None, NDArray | None, NDArray]:
         """(ref cloud, aux cloud, T_ref_aux, object points in base) cropped to the workspace."""
-        box = self._workspace_box()
+        lo, hi = self.cfg.workspace.box(margin_m=self.cfg.selection.workspace_margin_m,
+                                        below_m=self.cfg.workspace.crop_below_m)
 
         def crop(frame: RGBDFrame, T_base_cam: NDArray) -> tuple[NDArray, NDArray]:
             p_cam = depth_to_points(frame.depth_m, frame.intrinsics.K)
             p_base = transform_points(T_base_cam, p_cam)
-            keep = box.contains(p_base)
+            keep = np.all((p_base >= lo) & (p_base <= hi), axis=1)
             return p_cam[keep], p_base[keep]
 
         ref_cam, ref_base = crop(views.ref, views.T_base_ref)
@@ -250,15 +247,13 @@ class ClutterRemoval:
         with self._enter(State.MOVE_REF):
             self._move_to(q_ref)
         with self._enter(State.CAPTURE_REF):
-            ref, T_base_ref = self._capture("ref", q_ref)
-            q_ref_meas = self.robot.joint_positions()
+            ref, q_ref_meas, T_base_ref = self._capture("ref")
         aux = T_base_aux = q_aux_meas = None
         if q_aux is not None:
             with self._enter(State.MOVE_AUX):
                 self._move_to(q_aux)
             with self._enter(State.CAPTURE_AUX):
-                aux, T_base_aux = self._capture("aux", q_aux)
-                q_aux_meas = self.robot.joint_positions()
+                aux, q_aux_meas, T_base_aux = self._capture("aux")
         return _Views(ref, aux, T_base_ref, T_base_aux, q_ref_meas, q_aux_meas)
 
     def _select_and_plan(self, grasps_ref: GraspSet, views: _Views, scene_base: NDArray
@@ -268,8 +263,9 @@ class ClutterRemoval:
         with self._enter(State.SELECT):
             failed = np.array(self._n.failed_grasps).reshape(-1, 3)
             ranked, rejected = select_candidates(grasps_base, self.model.gripper, self.cfg, failed)
-            scene = downsample(scene_base, self.cfg.selection.collision_voxel_m) if self.cfg.selection.collision_check \
-                else None
+            scene = None
+            if self.cfg.selection.collision_check:
+                scene = scene_base[voxel_first_indices(scene_base, self.cfg.selection.collision_voxel_m)]
         self.log.event("candidates", cycle=self._n.cycles, total=len(grasps_ref), passed=len(ranked),
                        rejected={r.name: int(n) for r, n in rejected.items()})
         with self._enter(State.PLAN):

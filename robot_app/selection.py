@@ -1,10 +1,9 @@
 """SELECT: turn the estimator's candidates into an ordered list of grasps worth planning.
 
 Filters, cheapest first: score, width (gripper opening), grasp centre inside the workspace,
-approach tilt from straight down, and collision of the open gripper's approach with the observed
-scene cloud of both views (``robot_app.planning.plan_grasp`` does the sweep test; here the cloud is
-downsampled once per cycle).  IK reachability, limits and table collision are decided by planning,
-candidate by candidate, in ``ClutterRemoval``.
+and approach tilt from straight down.  IK reachability, limits, table collision and the sweep of
+the opened gripper against the observed cloud are decided by planning, candidate by candidate, in
+``ClutterRemoval``; earlier failures push nearby candidates to the end.
 """
 
 from __future__ import annotations
@@ -20,7 +19,7 @@ from estimator.grasp import GraspSet
 from estimator.gripper import GripperConfig
 from robot_app.app_config import AppConfig
 
-__all__ = ["CandidateRejection", "downsample", "execution_pose", "select_candidates"]
+__all__ = ["CandidateRejection", "execution_pose", "select_candidates"]
 
 
 class CandidateRejection(enum.Enum):
@@ -39,15 +38,6 @@ def execution_pose(grasps_base: GraspSet, i: int) -> NDArray[np.float64]:
     """
     R = grasps_base.rotation[i]
     return make_transform(R, grasps_base.translation[i] + grasps_base.depth[i] * R[:, 0])
-
-
-def downsample(points: NDArray, voxel_m: float) -> NDArray[np.float64]:
-    """One point (the first) per occupied voxel of size ``voxel_m``."""
-    if len(points) == 0:
-        return np.zeros((0, 3))
-    keys = np.floor(np.asarray(points) / voxel_m).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
-    return np.asarray(points)[np.sort(first)]
 
 
 def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppConfig,

@@ -22,7 +22,7 @@ import numpy as np
 import open3d as o3d
 from numpy.typing import ArrayLike, NDArray
 
-from estimator.geometry import PinholeCamera, invert
+from estimator.geometry import PinholeCamera, invert, look_at
 
 __all__ = [
     "BACKGROUND_ID",
@@ -44,27 +44,6 @@ _AMBIENT = 0.3
 
 class CameraInsideObjectError(ValueError):
     """The camera origin lies inside an object or the table, so the render would be meaningless."""
-
-
-def look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) -> NDArray[np.float64]:
-    """(4, 4) ``T_world_camera`` of an OpenCV camera at ``eye`` looking at ``target``.
-
-    Camera z points at the target, x is ``z cross up`` (right in the image), y = z cross x (down).
-    """
-    eye = np.asarray(eye, dtype=np.float64)
-    z = np.asarray(target, dtype=np.float64) - eye
-    if np.linalg.norm(z) < 1e-9:
-        raise ValueError("look_at: eye and target coincide")
-    z /= np.linalg.norm(z)
-    x = np.cross(z, np.asarray(up, dtype=np.float64))
-    if np.linalg.norm(x) < 1e-9:
-        raise ValueError("look_at: viewing direction is parallel to up; pass another up vector")
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([x, y, z], axis=1)
-    T[:3, 3] = eye
-    return T
 
 
 def object_colors(object_ids: ArrayLike) -> NDArray[np.float32]:

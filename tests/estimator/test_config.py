@@ -83,24 +83,43 @@ def test_from_dict_without_source_still_names_key():
         from_dict(Outer, {"name": "a", "joints": {"max_velocity_rad_s": [0]}})
 
 
-# Folder under configs/ -> "module:Class" owning the YAML files there.  A new folder must be
-# registered here, so no config file escapes this test.
-CONFIG_OWNERS = {
-    "gripper": "estimator.gripper:GripperConfig",
-}
+def _loaders():
+    """(folder under configs/, file-name glob) -> the loader that owns those YAML files.
 
+    A new folder or file kind must be registered here, so no config file escapes this test.
+    """
+    from calibration.cli import load_calibration_config
+    from estimator.gripper import load_gripper
+    from estimator.model.config import load_estimator_config
+    from estimator.synthetic.datagen import load_preset
+    from estimator.synthetic.noise import load_noise_config
+    from estimator.synthetic.objects import load_object_split
+    from estimator.synthetic.scenes import load_scene_config
+    from robot_app.app_config import load_app_config
+    from robot_app.backends.realsense import RealSenseConfig
+    from robot_app.kinematics import RobotModel, read_T_flange_camera
 
-def _owner(folder: str):
-    import importlib
-
-    module, name = CONFIG_OWNERS[folder].split(":")
-    return getattr(importlib.import_module(module), name)
+    return {
+        ("app", "*.yaml"): load_app_config,
+        ("calibration", "hand_eye*.yaml"): read_T_flange_camera,
+        ("calibration", "*.yaml"): load_calibration_config,
+        ("camera", "*.yaml"): lambda p: load_config(p, RealSenseConfig),
+        ("data", "*.yaml"): load_preset,
+        ("estimator", "*.yaml"): load_estimator_config,
+        ("gripper", "*.yaml"): load_gripper,
+        ("robot", "*.yaml"): RobotModel.from_config,
+        ("world", "objects.yaml"): load_object_split,
+        ("world", "noise_*.yaml"): load_noise_config,
+        ("world", "scene_*.yaml"): load_scene_config,
+    }
 
 
 def test_every_yaml_under_configs_loads():
     paths = sorted((REPO / "configs").rglob("*.yaml"))
-    assert paths, "no YAML files under configs/"
+    assert len(paths) >= 15, paths
+    loaders = _loaders()
     for path in paths:
         folder = path.relative_to(REPO / "configs").parts[0]
-        assert folder in CONFIG_OWNERS, f"configs/{folder}/ has no registered owner in this test"
-        load_config(path, _owner(folder))
+        owner = next((f for (d, pattern), f in loaders.items() if d == folder and path.match(pattern)), None)
+        assert owner is not None, f"{path} has no registered loader in this test"
+        owner(path)
