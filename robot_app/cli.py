@@ -22,6 +22,7 @@ from estimator.config import ConfigError
 
 __all__ = ["main"]
 
+EXIT_FAULT = 1
 EXIT_CONFIG = 2
 
 
@@ -48,13 +49,14 @@ def _fmt(v: float | None, pct: bool = False) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
-    from robot_app.app_config import StopConfig, load_app_config
+    from robot_app.app_config import load_app_config
+    from robot_app.backends.base import BackendError
     from robot_app.session import open_session
 
     try:
         cfg = load_app_config(args.config)
         if args.max_attempts is not None:
-            cfg = dataclasses.replace(cfg, stop=StopConfig(args.max_attempts, cfg.stop.max_consecutive_failures))
+            cfg = dataclasses.replace(cfg, stop=dataclasses.replace(cfg.stop, max_attempts=args.max_attempts))
     except (ConfigError, ValueError) as exc:
         print(f"clutter-removal: config error: {exc}", file=sys.stderr)
         return EXIT_CONFIG
@@ -64,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_CONFIG
 
     def on_cycle(record: dict) -> None:
-        print(f"cycle {record['cycle']:2d}: {record['outcome']:8s} candidates={record['candidates']:3d} "
+        print(f"cycle {record['cycle']:2d}: {record['outcome']:9s} candidates={record['candidates']:3d} "
               f"attempts={record['attempts']} successes={record['successes']}", flush=True)
 
     try:
@@ -72,6 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"clutter-removal: config error: {exc}", file=sys.stderr)
         return EXIT_CONFIG
+    except (BackendError, OSError) as exc:
+        print(f"clutter-removal: could not set up the devices: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_FAULT
     with session:
         print(f"clutter-removal: backend={cfg.backend} estimator={session.app.estimator.name} "
               f"run_dir={session.runlog.run_dir}", flush=True)

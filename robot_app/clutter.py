@@ -330,6 +330,9 @@ class ClutterRemoval:
         if chosen is None:
             n.cycles_without_grasp += 1
             self.log.event("no_valid_grasp", cycle=n.cycles, in_a_row=n.cycles_without_grasp)
+            if self.on_cycle is not None:
+                self.on_cycle({"cycle": n.cycles, "outcome": "NO_GRASP", "attempts": n.attempts,
+                               "successes": n.successes, "candidates": len(grasps), "chosen": None})
             if n.cycles_without_grasp >= self.cfg.stop.max_cycles_without_grasp:
                 return StopReason.NO_VALID_GRASP
             return None

@@ -77,7 +77,8 @@ def open_session(cfg: AppConfig, *, run_dir: Path | None = None, seed: int | Non
         robot = GuardedRobot(devices.robot, safety)
         app = ClutterRemoval(cfg, model, robot, devices.camera, devices.gripper, estimator, runlog,
                              count_objects=devices.count_objects, on_cycle=on_cycle)
-    except BaseException:
+    except BaseException as exc:
+        runlog.event("connect_failed", error=f"{type(exc).__name__}: {exc}")
         stack.close()
         runlog.close()
         raise

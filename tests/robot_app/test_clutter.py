@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import socket
 
 import numpy as np
 import pytest
@@ -138,3 +139,20 @@ def test_cli_refuses_bad_configs_and_unconfirmed_real_robots(tmp_path, capsys):
     assert f"{bad}: stop.max_attempts: must be >= 1" in capsys.readouterr().err
     assert cli_main(["--config", str(REPO / "configs/app/cr5_d435.yaml")]) == 2
     assert "--confirm-real-robot" in capsys.readouterr().err
+
+
+def test_cli_reports_a_robot_that_does_not_answer_and_logs_it(tmp_path, capsys):
+    with socket.socket() as probe:  # a free loopback port nothing listens on
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    text = (REPO / "configs" / "app" / "cr5_d435.yaml").read_text()
+    text = text.replace("../robot/cr5.yaml", str(REPO / "configs/robot/cr5.yaml"))
+    text = text.replace("../camera/d435.yaml", str(REPO / "configs/camera/d435.yaml"))
+    text = text.replace("host: 192.168.5.1", f"host: 127.0.0.1\n    dashboard_port: {port}\n    connect_timeout_s: 0.5")
+    path = tmp_path / "lab.yaml"
+    path.write_text(text)
+    code = cli_main(["--config", str(path), "--confirm-real-robot", "--run-dir", str(tmp_path / "lab"),
+                     "--max-attempts", "3"])
+    assert code == 1
+    assert "could not set up the devices: RobotConnectionError" in capsys.readouterr().err
+    assert read_events(tmp_path / "lab" / "events.jsonl")[-1]["kind"] == "connect_failed"
