@@ -379,6 +379,11 @@ class ClutterRemoval:
             fault = f"{type(exc).__name__} in {self._state.value}: {exc}"
             reason = StopReason.FAULT
             self._safe_stop(fault)
+        except (Exception, KeyboardInterrupt) as exc:  # a bug or Ctrl-C: stop the arm all the same
+            log.exception("unexpected error in %s", self._state.value)
+            fault = f"unexpected {type(exc).__name__} in {self._state.value}: {exc}"
+            reason = StopReason.FAULT
+            self._safe_stop(fault)
         else:
             with self._enter(State.DONE, reason=reason.name):
                 pass

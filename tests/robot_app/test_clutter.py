@@ -156,3 +156,20 @@ def test_cli_reports_a_robot_that_does_not_answer_and_logs_it(tmp_path, capsys):
     assert code == 1
     assert "could not set up the devices: RobotConnectionError" in capsys.readouterr().err
     assert read_events(tmp_path / "lab" / "events.jsonl")[-1]["kind"] == "connect_failed"
+
+
+def test_an_estimator_crash_or_ctrl_c_also_ends_in_safe_stop(tmp_path):
+    class Broken(TopObjectEstimator):
+        def __init__(self, error):
+            super().__init__()
+            self.error = error
+
+        def predict(self, ref, aux=None, T_ref_aux=None):
+            raise self.error
+
+    for i, error in enumerate([ValueError("bad cloud"), KeyboardInterrupt()]):
+        cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"))
+        summary, world, events = run(cfg, tmp_path, Broken(error), name=f"run{i}")
+        assert summary.final_state == "SAFE_STOP" and summary.exit_code == 1
+        assert f"unexpected {type(error).__name__} in ESTIMATE" in summary.fault
+        assert world.stops == 1 and events[-1]["kind"] == "summary"
