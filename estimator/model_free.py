@@ -81,8 +81,8 @@ class ModelFreeConfig:
     min_width_m: float = 0.018
     width_margin_m: float = 0.02
     max_normal_angle_deg: float = 25.0
-    approach_angles: int = 7
-    max_approach_angle_deg: float = 50.0
+    approach_angles: int = 5
+    max_approach_angle_deg: float = 30.0
     depths_m: tuple[float, ...] = (0.01, 0.02, 0.03)
     table_distance_m: float = 0.004
     collision_margin_m: float = 0.002
