@@ -63,6 +63,7 @@ class ModelFreeConfig:
         max_approach_angle_deg: approaches deviate at most this much from the reference camera's view axis.
         depths_m: finger depths past the contact line tried (GraspNet's 0.01 ... 0.04).
         table_distance_m: RANSAC inlier distance of the table plane [m].
+        table_ransac_iterations: plane hypotheses tried.
         collision_margin_m: a grasp collides when an observed point lies in its finger, palm or corridor
             boxes grown by this much on every side [m]; it is empty with no point between the fingers.
         table_clearance_m: every finger corner stays this far above the table plane [m].
@@ -85,6 +86,7 @@ class ModelFreeConfig:
     max_approach_angle_deg: float = 30.0
     depths_m: tuple[float, ...] = (0.01, 0.02, 0.03)
     table_distance_m: float = 0.004
+    table_ransac_iterations: int = 200
     collision_margin_m: float = 0.002
     table_clearance_m: float = 0.007
     max_grasps: int = 50
@@ -175,18 +177,30 @@ class ModelFreeEstimator:
 
         Without a table, "up" is toward the reference camera (-z of its frame) and the offset is None.
         """
-        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-        o3d.utility.random.seed(self.config.seed)
-        plane, inliers = pcd.segment_plane(self.config.table_distance_m, 3, 200)
+        # Seeded RANSAC over point triples (Open3D's threaded one is not reproducible across runs),
+        # then a least-squares refit on the inliers.
+        rng = np.random.default_rng(self.config.seed)
+        tol = self.config.table_distance_m
+        triples = points[rng.integers(0, len(points), size=(self.config.table_ransac_iterations, 3))]
+        normals = np.cross(triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0])
+        length = np.linalg.norm(normals, axis=1)
+        ok = length > 1e-9
+        normals, triples = normals[ok] / length[ok, None], triples[ok]
+        best = max(range(len(normals)), default=None,
+                   key=lambda i: np.count_nonzero(np.abs((points - triples[i, 0]) @ normals[i]) < tol))
         mask = np.zeros(len(points), dtype=bool)
-        if len(inliers) <= 0.2 * len(points):
+        if best is None:
             return mask, np.array([0.0, 0.0, -1.0]), None
-        mask[np.asarray(inliers)] = True
-        up = np.asarray(plane[:3], dtype=np.float64)
-        up /= np.linalg.norm(up)
-        if up @ -points[inliers[0]] < 0:  # the camera (origin) is above the table
+        mask = np.abs((points - triples[best, 0]) @ normals[best]) < tol
+        if mask.sum() <= 0.2 * len(points):
+            return np.zeros(len(points), dtype=bool), np.array([0.0, 0.0, -1.0]), None
+        inliers = points[mask]
+        centre = inliers.mean(axis=0)
+        up = np.linalg.svd(inliers - centre, full_matrices=False)[2][2]
+        if up @ -centre < 0:  # the camera (origin) is above the table
             up = -up
-        return mask, up, -float(np.median(points[inliers] @ up))
+        mask = np.abs((points - centre) @ up) < tol
+        return mask, up, -float(centre @ up)
 
     def _contact_pairs(self, points, normals, candidates, up, tree, rng):
         """Contact pairs (p0, n0, p1, n1 each (M, 3), observed (M,) bool), or None.
