@@ -30,7 +30,6 @@ __all__ = [
     "rotation_angle",
     "transform_points",
     "viewpoint_to_rotation",
-    "voxel_first_indices",
     "rot_x",
     "rot_y",
     "rot_z",
@@ -118,15 +117,6 @@ def look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) 
     T[:3, :3] = np.stack([x, y, z], axis=1)
     T[:3, 3] = eye
     return T
-
-
-def voxel_first_indices(points: ArrayLike, voxel_m: float) -> NDArray[np.int64]:
-    """Indices (ascending) of the first point of ``points`` (N, 3) in each occupied voxel of side ``voxel_m``."""
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if len(p) == 0:
-        return np.zeros(0, dtype=np.int64)
-    _, first = np.unique(np.floor(p / voxel_m).astype(np.int64), axis=0, return_index=True)
-    return np.sort(first)
 
 
 def generate_views(n: int = NUM_VIEWS, phi: float = GOLDEN_PHI, radius: float = 1.0) -> NDArray[np.float64]:

@@ -36,9 +36,10 @@ from estimator.analysis import (
     gripper_boxes,
 )
 from estimator.config import check
-from estimator.geometry import transform_points, voxel_first_indices
+from estimator.geometry import transform_points
 from estimator.grasp import GraspSet
 from estimator.gripper import GripperConfig
+from estimator.pointcloud import voxel_first_indices
 
 __all__ = ["ModelFreeConfig", "ModelFreeEstimator"]
 

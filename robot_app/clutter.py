@@ -30,12 +30,13 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from estimator.geometry import look_at, transform_points, voxel_first_indices
+from estimator.geometry import look_at, transform_points
 from estimator.grasp import GraspSet
+from estimator.model.config import WorkspaceBox
+from estimator.pointcloud import cloud_from_depth, voxel_first_indices
 from robot_app.app_config import AppConfig
 from robot_app.backends.base import BackendError, Camera, Gripper, RGBDFrame, Robot
 from robot_app.kinematics import RobotModel
-from robot_app.observation import camera_to_flange_target, depth_to_points
 from robot_app.planning import GraspPlan, PlanFailure, plan_grasp, plan_joint_move
 from robot_app.runlog import RunLog
 from robot_app.safety import SafetyViolation
@@ -192,8 +193,7 @@ class ClutterRemoval:
 
     # -- observation poses -----------------------------------------------------------------
     def _observation_q(self, T_base_camera: NDArray, q_seed: NDArray) -> NDArray | None:
-        T_base_tcp = camera_to_flange_target(T_base_camera, self.model.T_flange_camera) @ self.model.T_flange_tcp
-        result = self.model.ik(T_base_tcp, q_seed)
+        result = self.model.ik(T_base_camera, q_seed, frame="camera")
         return result.q if result.success else None
 
     def _plan_observation_poses(self) -> tuple[NDArray, NDArray | None, NDArray | None]:
@@ -227,12 +227,11 @@ class ClutterRemoval:
         """(ref cloud, aux cloud, T_ref_aux, object points in base) cropped to the workspace."""
         lo, hi = self.cfg.workspace.box(margin_m=self.cfg.selection.workspace_margin_m,
                                         below_m=self.cfg.workspace.crop_below_m)
+        box = WorkspaceBox(tuple(lo), tuple(hi))  # in the base frame
 
         def crop(frame: RGBDFrame, T_base_cam: NDArray) -> tuple[NDArray, NDArray]:
-            p_cam = depth_to_points(frame.depth_m, frame.intrinsics.K)
-            p_base = transform_points(T_base_cam, p_cam)
-            keep = np.all((p_base >= lo) & (p_base <= hi), axis=1)
-            return p_cam[keep], p_base[keep]
+            p_cam = cloud_from_depth(frame.depth_m, frame.intrinsics.K, box, T_base_cam)
+            return p_cam, transform_points(T_base_cam, p_cam)
 
         ref_cam, ref_base = crop(views.ref, views.T_base_ref)
         objects = ref_base[ref_base[:, 2] > self.cfg.workspace.table_z_m + self.cfg.workspace.min_object_height_m]
