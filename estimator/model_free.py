@@ -79,7 +79,7 @@ class ModelFreeConfig:
     line_radius_m: float = 0.003
     max_gap_m: float = 0.006
     max_side_tilt_deg: float = 20.0
-    inferred_penalty: float = 0.25
+    inferred_penalty: float = 1.0
     min_width_m: float = 0.018
     width_margin_m: float = 0.02
     max_normal_angle_deg: float = 25.0
