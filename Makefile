@@ -34,12 +34,14 @@ test: setup lint
 demo: setup
 	$(VENV)/bin/clutter-removal --config configs/app/mock_demo.yaml
 
+# The commands recorded in benchmarks/RESULTS.md (about 30 min on 2 cores; the cpu dataset is most of it).
 bench: setup
 	$(PY) benchmarks/planning.py
 	$(PY) benchmarks/world.py
-	$(PY) benchmarks/estimator.py
-	$(PY) benchmarks/data.py
-	$(PY) benchmarks/app.py
+	$(PY) benchmarks/backbone.py --runs 5
+	$(PY) benchmarks/estimator.py --runs 5
+	$(PY) benchmarks/data.py --cpu-shards 1 --workers 2
+	$(PY) benchmarks/app.py --seeds 0-9
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache
