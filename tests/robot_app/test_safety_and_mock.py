@@ -7,7 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from estimator.geometry import invert, make_transform, rotation_angle, viewpoint_to_rotation
+from estimator.geometry import invert, make_transform, rot_x, rotation_angle, viewpoint_to_rotation
+from estimator.grasp import GraspSet
+from estimator.synthetic.objects import ObjectLibrary
+from estimator.synthetic.scenes import SceneConfig, generate_scene
 from robot_app.app_config import SafetyConfig, WorkspaceConfig
 from robot_app.backends.base import CameraTimeout, RobotAlarm, RobotCommandError
 from robot_app.backends.factory import make_devices
@@ -131,13 +134,16 @@ def test_mock_camera_mount_differs_from_the_configured_one_by_the_configured_err
     assert np.linalg.norm(error[:3, 3]) == pytest.approx(0.002, abs=1e-9)
 
 
-def pick_plan(model, shared, q_start) -> GraspPlan:
-    """A hand-computed top-down grasp across two faces of the cube, 1.5 cm below its top."""
-    T_table_cube = shared.world.pose(CUBE_ID)
-    top = T_BASE_TABLE @ T_table_cube @ np.array([0.0, 0.0, CUBE_HALF_M - 0.015, 1.0])
-    R = viewpoint_to_rotation([[0.0, 0.0, -1.0]], [0.0])[0]  # approach down, close along base y
-    from estimator.grasp import GraspSet
-
+def pick_plan(model, shared, q_start, object_id=CUBE_ID, half_height_m=CUBE_HALF_M) -> GraspPlan:
+    """A hand-computed top-down grasp across two faces of an upright cube, 1.5 cm below its top,
+    closing along the cube's own x axis."""
+    T_table_cube = shared.world.pose(object_id)
+    top = T_BASE_TABLE @ T_table_cube @ np.array([0.0, 0.0, half_height_m - 0.015, 1.0])
+    x_cube = (T_BASE_TABLE @ T_table_cube)[:3, 0]
+    yaw = np.arctan2(x_cube[1], x_cube[0])
+    # Approach down; viewpoint_to_rotation's closing axis is base y, turned by the in-plane angle.
+    R = viewpoint_to_rotation([[0.0, 0.0, -1.0]], [0.0])[0] @ rot_x(-yaw + np.pi / 2)
+    assert abs(abs(R[:, 1] @ x_cube) - 1.0) < 1e-9
     grasp = GraspSet.create(score=[1.0], width=0.07, rotation=R[None], translation=top[None, :3], depth=0.01)
     plan = plan_grasp(model, q_start, execution_pose(grasp, 0), drop_q=np.array([-1.2, 0.1, -1.8, -1.0, 1.5708, 0]),
                       period_s=0.008, open_width_m=0.07)
@@ -185,3 +191,23 @@ def test_mock_world_is_reproducible_and_the_factory_builds_it(model, tmp_path):
     np.testing.assert_array_equal(frames[0], frames[1])
     other = make_devices(dataclasses.replace(cfg), model, seed=8)
     assert other.mock_world.world.object_ids != make_devices(cfg, model, seed=7).mock_world.world.object_ids
+
+
+def test_pick_from_a_seeded_scene_with_a_hand_computed_grasp(model, tmp_path):
+    library = ObjectLibrary()
+    scene = generate_scene(library, SceneConfig(num_objects=3), seed=11, object_ids=[CUBE_ID, 103, 105])
+    assert CUBE_ID in scene.object_ids.tolist()
+    scene.save(tmp_path / "seeded.json")
+    cfg = MockConfig(scene_file=str(tmp_path / "seeded.json"), depth_noise=None, mount_error_m=0.0,
+                     mount_error_deg=0.0)
+    shared, robot, _, gripper = make_mock_devices(cfg, model, T_BASE_TABLE, WORKSPACE.size_m, library=library)
+    with robot, gripper:
+        plan = pick_plan(model, shared, robot.joint_positions())
+        robot.execute(plan.pregrasp)
+        gripper.open(0.07)
+        robot.execute(plan.approach)
+        assert gripper.close().object_detected
+        for traj in (plan.lift, plan.place):
+            robot.execute(traj)
+        gripper.open()
+    assert shared.removed == [CUBE_ID] and sorted(shared.world.object_ids) == [103, 105]
