@@ -51,6 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
     from robot_app.app_config import load_app_config
     from robot_app.backends.base import BackendError
+    from robot_app.safety import SafetyViolation
     from robot_app.session import open_session
 
     try:
@@ -74,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"clutter-removal: config error: {exc}", file=sys.stderr)
         return EXIT_CONFIG
-    except (BackendError, OSError) as exc:
+    except (BackendError, SafetyViolation, OSError) as exc:
         print(f"clutter-removal: could not set up the devices: {type(exc).__name__}: {exc}", file=sys.stderr)
         return EXIT_FAULT
     with session:

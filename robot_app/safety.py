@@ -23,11 +23,17 @@ from robot_app.kinematics import RobotModel
 from robot_app.planning import LIMIT_TOLERANCE, GraspPlan, check_limits
 from robot_app.trajectory import Trajectory
 
-__all__ = ["GuardedRobot", "SafetyLayer", "SafetyViolation"]
+__all__ = ["GuardedRobot", "SafetyLayer", "SafetyViolation", "check_speed_factor"]
 
 
 class SafetyViolation(RuntimeError):
     """A motion was refused before it reached the robot."""
+
+
+def check_speed_factor(percent: int, config: SafetyConfig) -> None:
+    """Refuse a controller speed factor outside [1, speed_factor_cap_percent]."""
+    if not 1 <= percent <= config.speed_factor_cap_percent:
+        raise SafetyViolation(f"speed factor {percent} % refused (cap {config.speed_factor_cap_percent} %)")
 
 
 class SafetyLayer:
@@ -76,8 +82,7 @@ class SafetyLayer:
             raise SafetyViolation("motion refused: " + "; ".join(problems))
 
     def check_speed_factor(self, percent: int) -> None:
-        if not 1 <= percent <= self.config.speed_factor_cap_percent:
-            raise SafetyViolation(f"speed factor {percent} % refused (cap {self.config.speed_factor_cap_percent} %)")
+        check_speed_factor(percent, self.config)
 
 
 class GuardedRobot(Robot):

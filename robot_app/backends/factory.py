@@ -26,6 +26,7 @@ from robot_app.app_config import AppConfig, BackendSpec
 from robot_app.backends.base import Camera, Gripper, Robot
 from robot_app.backends.mock.config import MockConfig
 from robot_app.kinematics import RobotModel
+from robot_app.safety import check_speed_factor
 
 __all__ = ["BACKENDS", "Devices", "make_devices", "parse_backend", "parse_mock"]
 
@@ -85,18 +86,11 @@ def make_devices(cfg: AppConfig, model: RobotModel, *, seed: int | None = None) 
     robot_cfg = parse_backend("robot", cfg.robot)
     camera_cfg = parse_backend("camera", cfg.camera)
     gripper_cfg = parse_backend("gripper", cfg.gripper)
-    if cfg.robot.type == "dobot":
-        from robot_app.backends.dobot import DobotAG95Gripper, DobotCR5Robot, DobotDigitalGripper
+    check_speed_factor(robot_cfg.speed_factor_percent, cfg.safety)  # before anything connects
+    # BACKENDS has one robot and one camera type today; the grippers ride on the Dobot's tool port.
+    from robot_app.backends.dobot import DobotAG95Gripper, DobotCR5Robot, DobotDigitalGripper
+    from robot_app.backends.realsense import RealSenseCamera
 
-        if robot_cfg.speed_factor_percent > cfg.safety.speed_factor_cap_percent:
-            raise ConfigError(f"robot speed_factor_percent {robot_cfg.speed_factor_percent} exceeds "
-                              f"safety.speed_factor_cap_percent {cfg.safety.speed_factor_cap_percent}",
-                              key="robot.settings.speed_factor_percent")
-        robot = DobotCR5Robot(robot_cfg)
-        gripper_cls = DobotAG95Gripper if cfg.gripper.type == "ag95" else DobotDigitalGripper
-        gripper = gripper_cls(robot, gripper_cfg)
-    if cfg.camera.type == "realsense":
-        from robot_app.backends.realsense import RealSenseCamera
-
-        camera = RealSenseCamera(camera_cfg)
-    return Devices(robot, camera, gripper)
+    robot = DobotCR5Robot(robot_cfg)
+    gripper_cls = DobotAG95Gripper if cfg.gripper.type == "ag95" else DobotDigitalGripper
+    return Devices(robot, RealSenseCamera(camera_cfg), gripper_cls(robot, gripper_cfg))

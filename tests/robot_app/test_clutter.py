@@ -141,16 +141,32 @@ def test_cli_refuses_bad_configs_and_unconfirmed_real_robots(tmp_path, capsys):
     assert "--confirm-real-robot" in capsys.readouterr().err
 
 
-def test_cli_reports_a_robot_that_does_not_answer_and_logs_it(tmp_path, capsys):
-    with socket.socket() as probe:  # a free loopback port nothing listens on
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
+def lab_config(tmp_path, port: int, speed_factor: int = 30):
+    """configs/app/cr5_d435.yaml pointed at 127.0.0.1:port, with the robot's speed factor set."""
     text = (REPO / "configs" / "app" / "cr5_d435.yaml").read_text()
     text = text.replace("../robot/cr5.yaml", str(REPO / "configs/robot/cr5.yaml"))
     text = text.replace("../camera/d435.yaml", str(REPO / "configs/camera/d435.yaml"))
     text = text.replace("host: 192.168.5.1", f"host: 127.0.0.1\n    dashboard_port: {port}\n    connect_timeout_s: 0.5")
+    text = text.replace("    speed_factor_percent: 30\n", f"    speed_factor_percent: {speed_factor}\n", 1)
     path = tmp_path / "lab.yaml"
     path.write_text(text)
+    return path
+
+
+def free_port() -> int:
+    with socket.socket() as probe:  # a free loopback port nothing listens on
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def test_cli_refuses_a_robot_speed_factor_above_the_safety_cap(tmp_path, capsys):
+    path = lab_config(tmp_path, free_port(), speed_factor=80)
+    assert cli_main(["--config", str(path), "--confirm-real-robot", "--run-dir", str(tmp_path / "lab")]) == 1
+    assert "speed factor 80 % refused (cap 50 %)" in capsys.readouterr().err
+
+
+def test_cli_reports_a_robot_that_does_not_answer_and_logs_it(tmp_path, capsys):
+    path = lab_config(tmp_path, free_port())
     code = cli_main(["--config", str(path), "--confirm-real-robot", "--run-dir", str(tmp_path / "lab"),
                      "--max-attempts", "3"])
     assert code == 1
