@@ -78,11 +78,11 @@ class ModelFreeConfig:
     max_pairs: int = 150
     line_radius_m: float = 0.003
     max_gap_m: float = 0.006
-    max_side_tilt_deg: float = 20.0
+    max_side_tilt_deg: float = 15.0
     inferred_penalty: float = 1.0
     min_width_m: float = 0.018
     width_margin_m: float = 0.02
-    max_normal_angle_deg: float = 25.0
+    max_normal_angle_deg: float = 20.0
     approach_angles: int = 5
     max_approach_angle_deg: float = 30.0
     depths_m: tuple[float, ...] = (0.01, 0.02, 0.03)
