@@ -91,12 +91,19 @@ class GraspEstimator:
     Satisfies the robot app's ``predict(ref, aux, T_ref_aux) -> GraspSet`` protocol.
     """
 
-    def __init__(self, model: CrossViewGraspNet, config: EstimatorConfig, device: str | torch.device = "cpu") -> None:
+    def __init__(self, model: CrossViewGraspNet, config: EstimatorConfig, device: str | torch.device = "cpu",
+                 source: str | None = None) -> None:
         if model.config != config.model:
             raise ValueError("model was built from a different ModelConfig than config.model")
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
         self.config = config
+        self.source = source
+
+    @property
+    def name(self) -> str:
+        """What ran, for run logs: the fusion mode and where the weights came from."""
+        return f"cross_view_{self.config.model.fusion}:{self.source or 'random init'}"
 
     @classmethod
     def from_config(cls, config: EstimatorConfig, seed: int = 0, device: str | torch.device = "cpu") -> GraspEstimator:
@@ -113,7 +120,7 @@ class GraspEstimator:
     def with_inference(self, **changes: Any) -> GraspEstimator:
         """The same network with some ``inference`` settings replaced (e.g. ``top_k=10``)."""
         config = dataclasses.replace(self.config, inference=dataclasses.replace(self.config.inference, **changes))
-        return GraspEstimator(self.model, config, self.device)
+        return GraspEstimator(self.model, config, self.device, self.source)
 
     def predict(self, ref: ArrayLike, aux: ArrayLike | None = None, T_ref_aux: ArrayLike | None = None) -> GraspSet:
         """Grasps in the reference camera frame, best first.
@@ -170,7 +177,7 @@ class GraspEstimator:
 def load(path: str | Path, device: str | torch.device = "cpu") -> GraspEstimator:
     """Load a checkpoint written by :meth:`GraspEstimator.save` (or ``save_checkpoint``)."""
     checkpoint = load_checkpoint(path, device)
-    return GraspEstimator(checkpoint.model, checkpoint.config, device)
+    return GraspEstimator(checkpoint.model, checkpoint.config, device, source=str(path))
 
 
 load_estimator = load

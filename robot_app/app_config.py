@@ -278,6 +278,8 @@ def load_app_config(path: str | Path) -> AppConfig:
     estimator = cfg.estimator
     if estimator.checkpoint is not None:
         estimator = EstimatorSpec(**{**estimator.__dict__, "checkpoint": resolve(estimator.checkpoint)})
+        if not estimator.checkpoint.is_file():
+            raise ConfigError(f"file not found: {estimator.checkpoint}", source=str(path), key="estimator.checkpoint")
     from robot_app.backends.factory import parse_backend, parse_mock
 
     backends = {}

@@ -189,3 +189,25 @@ def test_an_estimator_crash_or_ctrl_c_also_ends_in_safe_stop(tmp_path):
         assert summary.final_state == "SAFE_STOP" and summary.exit_code == 1
         assert f"unexpected {type(error).__name__} in ESTIMATE" in summary.fault
         assert world.stops == 1 and events[-1]["kind"] == "summary"
+
+
+def test_a_learned_checkpoint_plugs_into_the_app(tmp_path, capsys):
+    from estimator.inference import GraspEstimator
+    from estimator.model.config import load_estimator_config
+
+    checkpoint = tmp_path / "tiny.pt"
+    GraspEstimator.from_config(load_estimator_config(REPO / "configs/estimator/tiny.yaml"), seed=0).save(checkpoint)
+    text = (REPO / "configs" / "app" / "mock_demo.yaml").read_text()
+    text = text.replace("robot_config: ../robot/cr5.yaml", f"robot_config: {REPO / 'configs/robot/cr5.yaml'}")
+    text = text.replace("  type: model_free\n", "  type: learned\n  checkpoint: tiny.pt\n")
+    path = tmp_path / "learned.yaml"
+    path.write_text(text)
+    code = cli_main(["--config", str(path), "--run-dir", str(tmp_path / "run"), "--max-attempts", "1"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert f"estimator=cross_view_post:{checkpoint}" in out  # the summary names what ran
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["estimator"] == f"cross_view_post:{checkpoint}" and summary["final_state"] == "DONE"
+    checkpoint.unlink()
+    assert cli_main(["--config", str(path)]) == 2
+    assert "estimator.checkpoint: file not found" in capsys.readouterr().err
