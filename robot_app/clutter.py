@@ -35,11 +35,11 @@ from estimator.grasp import GraspSet
 from estimator.model.config import WorkspaceBox
 from estimator.pointcloud import cloud_from_depth, voxel_first_indices
 from robot_app.app_config import AppConfig
-from robot_app.backends.base import BackendError, Camera, Gripper, RGBDFrame, Robot
+from robot_app.backends.base import BackendError, Camera, Gripper, RGBDFrame
 from robot_app.kinematics import RobotModel
 from robot_app.planning import GraspPlan, PlanFailure, plan_grasp, plan_joint_move
 from robot_app.runlog import RunLog
-from robot_app.safety import SafetyViolation
+from robot_app.safety import GuardedRobot, SafetyViolation
 from robot_app.selection import CandidateRejection, select_candidates
 
 __all__ = ["AttemptOutcome", "ClutterRemoval", "GraspEstimator", "RunSummary", "State", "StopReason"]
@@ -158,7 +158,7 @@ class ClutterRemoval:
         count_objects: optional oracle (mock world only) used for the summary, never for decisions.
     """
 
-    def __init__(self, config: AppConfig, model: RobotModel, robot: Robot, camera: Camera, gripper: Gripper,
+    def __init__(self, config: AppConfig, model: RobotModel, robot: GuardedRobot, camera: Camera, gripper: Gripper,
                  estimator: GraspEstimator, runlog: RunLog, count_objects: Callable[[], int] | None = None,
                  on_cycle: Callable[[dict], None] | None = None) -> None:
         self.cfg = config
@@ -223,8 +223,9 @@ class ClutterRemoval:
         self.log.save_frame(self._n.cycles, view, frame.color, frame.depth_m, frame.intrinsics.K, T_base_camera)
         return frame, q_meas, T_base_camera
 
-    def _clouds(self, views: _Views) -> tuple[NDArray, NDArray | None, NDArray | None, NDArray]:
-        """(ref cloud, aux cloud, T_ref_aux, object points in base) cropped to the workspace."""
+    def _clouds(self, views: _Views) -> tuple[NDArray, NDArray | None, NDArray | None, NDArray, NDArray]:
+        """Both views cropped to the workspace: (ref cloud, aux cloud, each in its camera frame;
+        T_ref_aux; the scene points of both views in base; the reference view's object points in base)."""
         lo, hi = self.cfg.workspace.box(margin_m=self.cfg.selection.workspace_margin_m,
                                         below_m=self.cfg.workspace.crop_below_m)
         box = WorkspaceBox(tuple(lo), tuple(hi))  # in the base frame
@@ -236,10 +237,10 @@ class ClutterRemoval:
         ref_cam, ref_base = crop(views.ref, views.T_base_ref)
         objects = ref_base[ref_base[:, 2] > self.cfg.workspace.table_z_m + self.cfg.workspace.min_object_height_m]
         if views.aux is None:
-            return ref_cam, None, None, objects
-        aux_cam, _ = crop(views.aux, views.T_base_aux)
+            return ref_cam, None, None, ref_base, objects
+        aux_cam, aux_base = crop(views.aux, views.T_base_aux)
         T_ref_aux = self.model.relative_camera_transform(views.q_ref, views.q_aux)
-        return ref_cam, aux_cam, T_ref_aux, objects
+        return ref_cam, aux_cam, T_ref_aux, np.concatenate([ref_base, aux_base]), objects
 
     # -- one cycle -------------------------------------------------------------------------
     def _observe(self, q_ref: NDArray, q_aux: NDArray | None) -> _Views:
@@ -311,7 +312,7 @@ class ClutterRemoval:
         n = self._n
         views = self._observe(q_ref, q_aux)
         with self._enter(State.ESTIMATE):
-            ref_cloud, aux_cloud, T_ref_aux, objects_base = self._clouds(views)
+            ref_cloud, aux_cloud, T_ref_aux, scene_base, objects_base = self._clouds(views)
             if len(objects_base) < self.cfg.workspace.min_object_points:
                 self.log.event("workspace_empty", cycle=n.cycles, object_points=len(objects_base))
                 return StopReason.WORKSPACE_EMPTY
@@ -322,9 +323,6 @@ class ClutterRemoval:
             self.log.event("estimate", cycle=n.cycles, estimator=self.estimator.name, grasps=len(grasps),
                            ref_points=len(ref_cloud), aux_points=0 if aux_cloud is None else len(aux_cloud),
                            estimate_s=estimate_s)
-        scene_base = transform_points(views.T_base_ref, ref_cloud)
-        if aux_cloud is not None:
-            scene_base = np.concatenate([scene_base, transform_points(views.T_base_aux, aux_cloud)])
         chosen = self._select_and_plan(grasps, views, scene_base)
         if chosen is None:
             n.cycles_without_grasp += 1
