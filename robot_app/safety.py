@@ -81,9 +81,6 @@ class SafetyLayer:
         if problems:
             raise SafetyViolation("motion refused: " + "; ".join(problems))
 
-    def check_speed_factor(self, percent: int) -> None:
-        check_speed_factor(percent, self.config)
-
 
 class GuardedRobot(Robot):
     """A ``Robot`` whose every trajectory passes the ``SafetyLayer`` before the wrapped backend sees it."""

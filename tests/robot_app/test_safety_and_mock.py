@@ -17,7 +17,7 @@ from robot_app.backends.factory import make_devices
 from robot_app.backends.mock import MockConfig, MockFault, make_mock_devices
 from robot_app.kinematics import RobotModel
 from robot_app.planning import GraspPlan, plan_grasp, plan_joint_move
-from robot_app.safety import GuardedRobot, SafetyLayer, SafetyViolation
+from robot_app.safety import GuardedRobot, SafetyLayer, SafetyViolation, check_speed_factor
 from robot_app.selection import execution_pose
 from robot_app.trajectory import Trajectory
 from tests.robot_app.app_helpers import CUBE_HALF_M, CUBE_ID, REPO, app_config, cube_scene
@@ -67,7 +67,7 @@ def test_safety_passes_planned_motion_and_refuses_each_kind_of_violation(model):
     with pytest.raises(SafetyViolation, match="motion refused"):
         safety.check(into_table)
     with pytest.raises(SafetyViolation, match="speed factor 80"):
-        safety.check_speed_factor(80)
+        check_speed_factor(80, SafetyConfig())
 
 
 def test_guarded_robot_never_forwards_a_refused_motion(model, mock):
