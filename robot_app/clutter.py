@@ -223,12 +223,15 @@ class ClutterRemoval:
         self.log.save_frame(self._n.cycles, view, frame.color, frame.depth_m, frame.intrinsics.K, T_base_camera)
         return frame, q_meas, T_base_camera
 
+    def _crop_box(self) -> tuple[NDArray, NDArray]:
+        """(lo, hi) corners (3,) in base [m] of the box both clouds are cropped to."""
+        return self.cfg.workspace.box(margin_m=self.cfg.selection.workspace_margin_m,
+                                      below_m=self.cfg.workspace.crop_below_m)
+
     def _clouds(self, views: _Views) -> tuple[NDArray, NDArray | None, NDArray | None, NDArray, NDArray]:
         """Both views cropped to the workspace: (ref cloud, aux cloud, each in its camera frame;
         T_ref_aux; the scene points of both views in base; the reference view's object points in base)."""
-        lo, hi = self.cfg.workspace.box(margin_m=self.cfg.selection.workspace_margin_m,
-                                        below_m=self.cfg.workspace.crop_below_m)
-        box = WorkspaceBox(tuple(lo), tuple(hi))  # in the base frame
+        box = WorkspaceBox(*(tuple(c) for c in self._crop_box()))  # in the base frame
 
         def crop(frame: RGBDFrame, T_base_cam: NDArray) -> tuple[NDArray, NDArray]:
             p_cam = cloud_from_depth(frame.depth_m, frame.intrinsics.K, box, T_base_cam)
@@ -365,7 +368,8 @@ class ClutterRemoval:
         try:
             with self._enter(State.INIT, estimator=self.estimator.name, objects_at_start=objects_at_start):
                 q_ref, q_aux, aux_offset = self._plan_observation_poses()
-                self.log.event("observation_poses", q_ref=q_ref, q_aux=q_aux, aux_offset_m=aux_offset)
+                self.log.event("observation_poses", q_ref=q_ref, q_aux=q_aux, aux_offset_m=aux_offset,
+                               crop_box_base_m=self._crop_box())
             with self._enter(State.HOME):
                 self._move_to(self.model.home_q)
             reason = None
