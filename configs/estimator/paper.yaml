@@ -29,8 +29,10 @@ model:
     cylreg: true
     altatt: true
     num_neighbors: 8           # K
-    selection: nearest
+    selection: random
     lambda_feat: 1.0
+    overlap_max_distance_m: 0.015
+    overlap_mutual: true
     token_dim: 512
     num_heads: 8
     num_rounds: 2              # L

@@ -28,8 +28,10 @@ model:
     cylreg: true
     altatt: true
     num_neighbors: 8
-    selection: nearest
+    selection: random
     lambda_feat: 1.0
+    overlap_max_distance_m: 0.015
+    overlap_mutual: true
     token_dim: 16
     num_heads: 2
     num_rounds: 2

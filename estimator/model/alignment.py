@@ -17,7 +17,8 @@ class AlignedGroup:
     Attributes:
         local: (B, M, K, 3) averaged gripper-frame coordinates [m].
         features: (B, M, K, C) averaged point features.
-        valid: (B, M, K) bool: the reference slot is valid and the aux group is not empty.
+        valid: (B, M, K) bool: both slots are valid and the pair passed the overlap gate
+            (within the distance bound and, when asked, a mutual best match).
         match: (B, M, K) int64, the aux slot matched to each reference slot.
     """
 
@@ -36,6 +37,8 @@ def similarity_align(
     aux_valid: torch.Tensor,
     lambda_feat: float,
     length_scale_m: float,
+    max_distance_m: float = float("inf"),
+    mutual: bool = False,
 ) -> AlignedGroup:
     """Match every reference neighbour i to the aux neighbour j maximising
 
@@ -44,6 +47,9 @@ def similarity_align(
     among the valid aux slots, and average the matched pairs' coordinates and features.
     Coordinates are divided by ``length_scale_m`` (the cylinder radius) so that both terms are
     O(1).  The argmax is not differentiated; gradients reach both views through the average.
+    A match is an overlap only when its points lie within ``max_distance_m`` and, with
+    ``mutual``, the aux slot's own best reference match is i; the other slots are masked, so
+    views that do not overlap inside a cylinder give no overlap tokens.
 
     Args:
         ref_local, aux_local: (B, M, K, 3) gripper-frame coordinates [m].
@@ -51,15 +57,24 @@ def similarity_align(
         ref_valid, aux_valid: (B, M, K) bool slot masks.
         lambda_feat: weight of the feature term.
         length_scale_m: coordinate scale [m].
+        max_distance_m: largest distance of an overlap pair [m].
+        mutual: keep mutual best matches only.
     """
     with torch.no_grad():
         d2 = torch.cdist(ref_local / length_scale_m, aux_local / length_scale_m) ** 2  # (B, M, K, K)
         cos = F.normalize(ref_features, dim=-1) @ F.normalize(aux_features, dim=-1).transpose(-1, -2)
-        score = (lambda_feat * cos - d2).masked_fill(~aux_valid.unsqueeze(-2), float("-inf"))
+        pair_ok = ref_valid.unsqueeze(-1) & aux_valid.unsqueeze(-2)
+        score = (lambda_feat * cos - d2).masked_fill(~pair_ok, float("-inf"))
         match = score.argmax(dim=-1)
+        best = torch.gather(score, 3, match.unsqueeze(-1)).squeeze(-1)
+        near = torch.gather(d2, 3, match.unsqueeze(-1)).squeeze(-1) <= (max_distance_m / length_scale_m) ** 2
+        valid = ref_valid & torch.isfinite(best) & near
+        if mutual:
+            back = score.argmax(dim=-2)  # (B, M, K): each aux slot's best reference slot
+            slot = torch.arange(ref_local.shape[2], device=match.device)
+            valid &= torch.gather(back, 2, match) == slot
     aux_f = torch.gather(aux_features, 2, match.unsqueeze(-1).expand_as(ref_features))
     aux_p = torch.gather(aux_local, 2, match.unsqueeze(-1).expand_as(ref_local))
-    valid = ref_valid & aux_valid.any(dim=-1, keepdim=True)
     return AlignedGroup(
         local=0.5 * (ref_local + aux_p),
         features=0.5 * (ref_features + aux_f),

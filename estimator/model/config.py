@@ -1,4 +1,4 @@
-"""Typed configuration of the cross-view grasp estimator (model, losses, inference).
+"""Typed configuration of the cross-view grasp estimator (model, losses, inference, training).
 
 The tree is loaded strictly from YAML (``configs/estimator/*.yaml``) with
 :func:`load_estimator_config`; every field has the paper's value as default where the paper
@@ -40,12 +40,13 @@ __all__ = [
     "ModelConfig",
     "NmsConfig",
     "SeedConfig",
+    "TrainConfig",
     "WorkspaceBox",
     "load_estimator_config",
 ]
 
 Fusion = Literal["post", "pre", "none"]
-NeighborSelection = Literal["nearest", "index_order"]
+NeighborSelection = Literal["random", "nearest", "index_order"]
 
 
 @dataclass(frozen=True)
@@ -161,14 +162,20 @@ class CrossViewConfig:
         cylreg: embed (theta, r, d) cylindrical coordinates; off: the Cartesian gripper-frame xyz.
         altatt: alternating local self-attention / seed cross-attention; off: max-pooling of
             the grouped tokens into the seed.
-        num_neighbors: K points per view and seed.  They are the K points inside the cylinder
-            *nearest to the seed* (``selection: nearest``, the paper's reading; independent of
-            point order) or the first K in cloud order (``index_order``, GSNet's CloudCrop;
-            with randomly sampled clouds a uniform subset of the cylinder).  Slots left empty
-            when fewer points are inside are masked.
+        num_neighbors: K points per view and seed, drawn from the points inside the cylinder:
+            a uniform random subset (``selection: random``, the default; GSNet's "first K hits
+            in random cloud order", seeded, so the tokens cover the whole cylinder), the K
+            nearest to the seed (``nearest``, an ablation: on a 4096-point pair they lie a
+            median 0.5 cm from the seed, about 1 % of the cylinder) or the first K in cloud
+            order (``index_order``, GSNet's CloudCrop).  Slots left empty when fewer points are
+            inside are masked.
         selection: see ``num_neighbors``.
         lambda_feat: weight of the feature cosine in the alignment similarity; the distance
             term uses gripper-frame coordinates divided by the cylinder radius.
+        overlap_max_distance_m: an overlap token is kept only when its two points lie within
+            this distance [m]; farther pairs are not an overlap and are masked.
+        overlap_mutual: keep only mutual best matches (i's best aux match has i as its best
+            reference match).
         token_dim: attention width D (features are projected C -> D).
         num_heads: attention heads (must divide token_dim).
         num_rounds: L rounds of (self-attention, cross-attention).
@@ -181,8 +188,10 @@ class CrossViewConfig:
     cylreg: bool = True
     altatt: bool = True
     num_neighbors: int = 8
-    selection: NeighborSelection = "nearest"
+    selection: NeighborSelection = "random"
     lambda_feat: float = 1.0
+    overlap_max_distance_m: float = 0.015
+    overlap_mutual: bool = True
     token_dim: int = 256
     num_heads: int = 4
     num_rounds: int = 2
@@ -192,6 +201,8 @@ class CrossViewConfig:
     def __post_init__(self) -> None:
         check(self.num_neighbors > 0, "num_neighbors", f"must be > 0, got {self.num_neighbors}")
         check(self.lambda_feat >= 0, "lambda_feat", f"must be >= 0, got {self.lambda_feat}")
+        check(self.overlap_max_distance_m > 0, "overlap_max_distance_m",
+              f"must be > 0, got {self.overlap_max_distance_m}")
         check(self.token_dim > 0, "token_dim", f"must be > 0, got {self.token_dim}")
         check(self.num_heads > 0 and self.token_dim % self.num_heads == 0, "num_heads",
               f"must be > 0 and divide token_dim {self.token_dim}, got {self.num_heads}")
@@ -345,12 +356,103 @@ class InferenceConfig:
 
 
 @dataclass(frozen=True)
+class TrainConfig:
+    """How ``grasp-train`` trains (GSNet's recipe by default); clouds have ``inference.num_points``.
+
+    Attributes:
+        batch_size: cross-view pairs per step and process.
+        epochs: passes over the training frames (each frame is a reference view once).
+        lr: Adam learning rate at step 0.
+        lr_schedule: ``exp``: lr x lr_decay^epoch (GSNet: 0.95); ``cosine``: cosine from lr to
+            0 over all steps.
+        lr_decay: per-epoch factor of ``exp``.
+        weight_decay: Adam weight decay.
+        grad_clip_norm: clip the global gradient norm to this; null: no clipping.
+        bn_momentum_init: batch-norm momentum at epoch 0 (graspnet-baseline: 0.5) ...
+        bn_momentum_decay: ... times this every ``bn_momentum_step_epochs`` (0.5 every 2) ...
+        bn_momentum_step_epochs: see above.
+        bn_momentum_min: ... but not below this (0.001).
+        aux_view: ``uniform``: the aux view is drawn uniformly among the scene's other views
+            anew every epoch (the paper); ``angular``: within ``aux_angle_deg`` of the reference.
+        aux_angle_deg: [min, max] angle between the optical axes for ``angular`` [deg].
+        mirror: GSNet augmentation: mirror both clouds about the camera y-z plane with p = 0.5.
+        rotation_deg: GSNet augmentation: rotate both clouds about the camera x axis by a
+            uniform angle in +- this [deg].
+        grasp_points_per_object: grasp points kept per object and frame (null: GSNet's rule).
+        max_non_matches: non-match pairs per pair for the direction loss.
+        label_cache_objects: objects whose grasp labels a data worker keeps in memory.
+        num_workers: data-loading processes per training process (0: in the training process).
+        log_every_steps: metrics.jsonl / progress-bar period.
+        checkpoint_every_steps: ``last.pt`` (full training state) period.
+        val_split: held-out split predicted and scored after every epoch.
+        val_frames: frames of ``val_split`` evaluated (spread evenly over its scenes and views).
+        amp: CUDA autocast dtype (``none`` on CPU).
+        seed: seeds initialisation, sampling, augmentation and the aux-view draw.
+    """
+
+    batch_size: int = 2
+    epochs: int = 10
+    lr: float = 1e-3
+    lr_schedule: Literal["exp", "cosine"] = "exp"
+    lr_decay: float = 0.95
+    weight_decay: float = 0.0
+    grad_clip_norm: float | None = 10.0
+    bn_momentum_init: float = 0.5
+    bn_momentum_decay: float = 0.5
+    bn_momentum_step_epochs: int = 2
+    bn_momentum_min: float = 0.001
+    aux_view: Literal["uniform", "angular"] = "uniform"
+    aux_angle_deg: tuple[float, float] = (0.0, 180.0)
+    mirror: bool = True
+    rotation_deg: float = 30.0
+    grasp_points_per_object: int | None = None
+    max_non_matches: int = 2048
+    label_cache_objects: int = 128
+    num_workers: int = 0
+    log_every_steps: int = 10
+    checkpoint_every_steps: int = 200
+    val_split: str = "test_seen"
+    val_frames: int = 8
+    amp: Literal["none", "bf16", "fp16"] = "none"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("batch_size", "epochs", "log_every_steps", "checkpoint_every_steps", "label_cache_objects"):
+            check(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)}")
+        check(self.lr > 0, "lr", f"must be > 0, got {self.lr}")
+        check(0 < self.lr_decay <= 1, "lr_decay", f"must be in (0, 1], got {self.lr_decay}")
+        check(self.weight_decay >= 0, "weight_decay", f"must be >= 0, got {self.weight_decay}")
+        check(self.grad_clip_norm is None or self.grad_clip_norm > 0, "grad_clip_norm",
+              f"must be > 0 or null, got {self.grad_clip_norm}")
+        check(0 < self.bn_momentum_min <= self.bn_momentum_init <= 1, "bn_momentum_init",
+              f"need 0 < bn_momentum_min <= bn_momentum_init <= 1, got {self.bn_momentum_min}, "
+              f"{self.bn_momentum_init}")
+        check(0 < self.bn_momentum_decay <= 1, "bn_momentum_decay", f"must be in (0, 1], got {self.bn_momentum_decay}")
+        check(self.bn_momentum_step_epochs > 0, "bn_momentum_step_epochs", "must be > 0")
+        lo, hi = self.aux_angle_deg
+        check(0 <= lo <= hi <= 180, "aux_angle_deg", f"need 0 <= min <= max <= 180, got {list(self.aux_angle_deg)}")
+        check(0 <= self.rotation_deg <= 180, "rotation_deg", f"must be in [0, 180], got {self.rotation_deg}")
+        check(self.grasp_points_per_object is None or self.grasp_points_per_object > 0, "grasp_points_per_object",
+              f"must be > 0 or null, got {self.grasp_points_per_object}")
+        check(self.max_non_matches >= 0, "max_non_matches", f"must be >= 0, got {self.max_non_matches}")
+        check(self.num_workers >= 0, "num_workers", f"must be >= 0, got {self.num_workers}")
+        check(self.val_frames >= 0, "val_frames", f"must be >= 0, got {self.val_frames}")
+        check(self.seed >= 0, "seed", f"must be >= 0, got {self.seed}")
+
+    def bn_momentum(self, epoch: int) -> float:
+        """Batch-norm momentum of ``epoch`` (step decay with a floor)."""
+        decayed = self.bn_momentum_init * self.bn_momentum_decay ** (epoch // self.bn_momentum_step_epochs)
+        return max(decayed, self.bn_momentum_min)
+
+
+@dataclass(frozen=True)
 class EstimatorConfig:
     """Everything needed to build, train and run the estimator; checkpoints embed it."""
 
     model: ModelConfig = field(default_factory=ModelConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     inference: InferenceConfig = field(default_factory=InferenceConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
 
 
 def load_estimator_config(path: str | Path) -> EstimatorConfig:

@@ -44,11 +44,12 @@ class CrossViewFusion(nn.Module):
         return self.config.token_dim
 
     def _group(
-        self, xyz: torch.Tensor, features: torch.Tensor, seed_xyz: torch.Tensor, rotations: torch.Tensor
+        self, xyz: torch.Tensor, features: torch.Tensor, seed_xyz: torch.Tensor, rotations: torch.Tensor,
+        generator: torch.Generator | None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(local (B, M, K, 3), features (B, M, K, C), valid (B, M, K)) of one view's cylinder groups."""
         group = cylinder_group(xyz, seed_xyz, rotations, self.config.num_neighbors, self.cylinder,
-                               self.config.selection)
+                               self.config.selection, generator=generator)
         return group.local, gather_points(features, group.index), group.valid
 
     def forward(
@@ -60,6 +61,7 @@ class CrossViewFusion(nn.Module):
         ref_features: torch.Tensor,
         aux_xyz: torch.Tensor | None = None,
         aux_features: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
     ) -> torch.Tensor:
         """Fuse the views into the seeds.
 
@@ -71,20 +73,22 @@ class CrossViewFusion(nn.Module):
             aux_xyz, aux_features: (B, N', 3) aux cloud *in the reference frame* and its
                 (B, N', C) features; None when no aux view is available (its groups are then
                 empty and masked).
+            generator: RNG of the ``random`` neighbour selection (None: fixed seed).
 
         Returns:
             (B, M, token_dim) fused seed features.
         """
-        groups = [self._group(ref_xyz, ref_features, seed_xyz, rotations)]
+        groups = [self._group(ref_xyz, ref_features, seed_xyz, rotations, generator)]
         if self.config.aux_view:
             if aux_xyz is None:
                 local, feats, valid = groups[0]
                 aux = (torch.zeros_like(local), torch.zeros_like(feats), torch.zeros_like(valid))
             else:
-                aux = self._group(aux_xyz, aux_features, seed_xyz, rotations)
+                aux = self._group(aux_xyz, aux_features, seed_xyz, rotations, generator)
             groups.append(aux)
             if self.use_overlap:
-                ovl = similarity_align(*groups[0], *aux, self.config.lambda_feat, self.cylinder.radius_m)
+                ovl = similarity_align(*groups[0], *aux, self.config.lambda_feat, self.cylinder.radius_m,
+                                       self.config.overlap_max_distance_m, self.config.overlap_mutual)
                 groups.insert(0, (ovl.local, ovl.features, ovl.valid))
         local = torch.stack([g[0] for g in groups], dim=2)  # (B, M, G, K, 3)
         feats = torch.stack([g[1] for g in groups], dim=2)  # (B, M, G, K, C)

@@ -41,13 +41,16 @@ def cylinder_group(
     cylinder: CylinderConfig,
     selection: NeighborSelection,
     point_mask: torch.Tensor | None = None,
+    generator: torch.Generator | None = None,
 ) -> CylinderGroup:
     """Group the points inside each seed's grasp cylinder.
 
     A point p is inside seed (c, R) when, with q = R^T (p - c), hmin < q_x < hmax and
-    q_y^2 + q_z^2 < radius^2.  Of the points inside, the ``num_neighbors`` nearest to c are kept
-    (``selection="nearest"``, sorted by distance) or the first ones in index order
-    (``"index_order"``, GSNet).  Every point inside is returned when K is at least their number.
+    q_y^2 + q_z^2 < radius^2.  Of the points inside, ``num_neighbors`` are kept: a uniform random
+    subset (``selection="random"``: the first hits in a random order of the cloud, GSNet's
+    CylinderQuery on a shuffled cloud), the nearest to c (``"nearest"``, sorted by distance) or
+    the first ones in index order (``"index_order"``).  Every point inside is returned when K is
+    at least their number.
 
     Args:
         points: (B, N, 3) cloud, in the frame of the seeds.
@@ -55,8 +58,10 @@ def cylinder_group(
         rotations: (B, M, 3, 3) gripper rotations (columns = gripper axes in that frame).
         num_neighbors: K.
         cylinder: radius and height range [m].
-        selection: ``nearest`` or ``index_order``.
+        selection: ``random``, ``nearest`` or ``index_order``.
         point_mask: (B, N) bool, points that may be grouped (all when None).
+        generator: RNG of the ``random`` order (None: a generator seeded with 0, so inference
+            is deterministic).
 
     Returns:
         CylinderGroup with (B, M, K) index/valid and (B, M, K, 3) local coordinates.
@@ -65,7 +70,13 @@ def cylinder_group(
     M = centers.shape[1]
     k = min(num_neighbors, N)
     step = max(1, _CHUNK_ELEMENTS // max(1, B * N))
-    order = torch.arange(N, device=points.device, dtype=points.dtype)
+    if selection == "random":
+        if generator is None:
+            generator = torch.Generator(device=points.device).manual_seed(0)
+        # one random rank per point: restricted to any cylinder it is a uniform permutation
+        order = torch.rand(B, N, 1, device=points.device, dtype=points.dtype, generator=generator)
+    else:
+        order = torch.arange(N, device=points.device, dtype=points.dtype).view(1, N, 1)
     indices, valids = [], []
     with torch.no_grad():
         for s in range(0, M, step):
@@ -79,7 +90,7 @@ def cylinder_group(
             if point_mask is not None:
                 inside &= point_mask.unsqueeze(2)
             # |p - c|^2 = |q|^2: rotations keep distances
-            key = radial + q[..., 0] ** 2 if selection == "nearest" else order.view(1, N, 1).expand_as(inside)
+            key = radial + q[..., 0] ** 2 if selection == "nearest" else order.expand_as(inside)
             value, index = key.masked_fill(~inside, float("inf")).topk(k, dim=1, largest=False, sorted=True)
             indices.append(index.transpose(1, 2))
             valids.append(torch.isfinite(value).transpose(1, 2))

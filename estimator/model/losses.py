@@ -5,10 +5,11 @@ Label flow (GSNet ``process_grasp_labels`` + ``match_grasp_view_and_label``):
 1. The data pipeline gives, per scene, the objects' grasp labels as :class:`ObjectGrasps`
    (grasp points in the object frame, mu per (point, view, angle, depth), widths, the pose
    ``T_ref_object``) and per-point labels (objectness, graspness) of the clouds it feeds.
-2. The network, in training with ``grasps=...``, calls :func:`assign_seed_labels` once the
-   seeds and their chosen views are known: each seed takes the labels of its nearest grasp
+2. The trainer runs the network's seed stage, calls :func:`assign_seed_labels` once the
+   seeds and their chosen views are known (each seed takes the labels of its nearest grasp
    point over all objects; template view i takes the object's view nearest to it after the
-   pose rotation; the chosen view's rotation R_pose R(-v_j, 0) is the cylinder rotation.
+   pose rotation), and runs the grasp stage with the chosen view's label rotation
+   R_pose R(-v_j, 0) as the cylinder rotation.
 3. :func:`compute_loss` combines :class:`GraspLabels` (point labels + :class:`SeedLabels`)
    and, for the self-supervised terms, :class:`ViewPairs` (matches / non-matches between
    the reference and aux clouds).
@@ -25,7 +26,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -34,9 +34,7 @@ from numpy.typing import ArrayLike
 
 from estimator.model.config import GraspGridConfig, LossConfig
 from estimator.model.heads import template_rotations, template_views
-
-if TYPE_CHECKING:
-    from estimator.model.network import NetworkOutput
+from estimator.model.network import NetworkOutput
 
 __all__ = [
     "GraspLabels",
@@ -111,7 +109,7 @@ class GraspLabels:
             (``NetworkOutput.points``: the reference cloud; in ``pre`` mode the reference
             cloud followed by the aux cloud).
         graspness: (B, Np) float point graspness (used on object points only).
-        seeds: per-seed labels (``NetworkOutput.seed_labels`` from a forward with ``grasps``).
+        seeds: per-seed labels (:func:`assign_seed_labels` on the seed stage's seeds and views).
     """
 
     objectness: torch.Tensor
@@ -238,7 +236,11 @@ def assign_seed_labels(
 
 
 def consistency_loss(ref_features: torch.Tensor, aux_features: torch.Tensor, matches: torch.Tensor) -> torch.Tensor:
-    """L_con: mean squared distance of L2-normalised features over the matches (P, 3)."""
+    """L_con: mean squared distance of L2-normalised features over the matches (P, 3).
+
+    The paper writes both contrastive terms on raw features; we normalise them because the
+    adaptive margin M = 1 - cos(theta) in [0, 2] is a distance between unit vectors, and raw
+    features could satisfy the margin by growing in norm (and L_con by shrinking to 0)."""
     if len(matches) == 0:
         return ref_features.new_zeros(())
     f_ref = F.normalize(ref_features[matches[:, 0], matches[:, 1]], dim=-1)

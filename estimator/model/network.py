@@ -15,7 +15,6 @@ reference camera frame except the aux cloud, which the backbone encodes in its o
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,10 +27,47 @@ from estimator.model.config import InferenceConfig, ModelConfig
 from estimator.model.fusion import CrossViewFusion
 from estimator.model.grouping import CloudCrop
 from estimator.model.heads import ApproachHead, GraspableHead, GraspHead
-from estimator.model.losses import ObjectGrasps, SeedLabels, assign_seed_labels
 from estimator.model.sampling import farthest_point_sample, gather_points
 
-__all__ = ["CrossViewGraspNet", "NetworkOutput", "decode_grasps"]
+__all__ = ["CrossViewGraspNet", "NetworkOutput", "SeedStage", "decode_grasps"]
+
+
+@dataclass
+class SeedStage:
+    """The first stage of a forward pass: features, graspable points, seeds and their views.
+
+    Attributes (B scenes, Np scored points, M seeds):
+        points: (B, Np, 3) the points the graspable head scored, reference frame [m]
+            (the reference cloud; ``pre``: reference cloud then aux cloud moved into it).
+        objectness: (B, Np, 2) logits (index 1 = object).
+        graspness: (B, Np) predicted point graspness.
+        ref: (B, N, 3) reference cloud [m].
+        ref_features: (B, N, C) backbone features of the reference points.
+        aux_in_ref: (B, N', 3) aux cloud moved into the reference frame, None without aux.
+        aux_features: (B, N', C) backbone features of the aux points, None without aux.
+        seed_index: (B, M) int64 seeds' indices into ``points``.
+        seed_valid: (B, M) bool, false for padding (fewer graspable points than M).
+        seed_xyz: (B, M, 3) seed positions [m].
+        seed_features: (B, M, C) the approach head's seed features.
+        view_score: (B, M, V) predicted view graspness.
+        view_index: (B, M) chosen view.
+        view_rotation: (B, M, 3, 3) the chosen template view's gripper rotation (angle 0).
+    """
+
+    points: torch.Tensor
+    objectness: torch.Tensor
+    graspness: torch.Tensor
+    ref: torch.Tensor
+    ref_features: torch.Tensor
+    aux_in_ref: torch.Tensor | None
+    aux_features: torch.Tensor | None
+    seed_index: torch.Tensor
+    seed_valid: torch.Tensor
+    seed_xyz: torch.Tensor
+    seed_features: torch.Tensor
+    view_score: torch.Tensor
+    view_index: torch.Tensor
+    view_rotation: torch.Tensor
 
 
 @dataclass
@@ -51,10 +87,9 @@ class NetworkOutput:
         view_score: (B, M, V) predicted view graspness.
         view_index: (B, M) chosen view.
         rotation: (B, M, 3, 3) cylinder (crop) rotation of each seed: the chosen template view
-            with angle 0, or in training with grasps the label rotation.
+            with angle 0, or in training the label rotation the trainer passed.
         grasp_score: (B, M, A, D) predicted grasp scores.
         grasp_width: (B, M, A, D) predicted width x 10 (i.e. in units of 0.1 m).
-        seed_labels: labels of the seeds when the forward pass was given grasps, else None.
     """
 
     points: torch.Tensor
@@ -70,7 +105,6 @@ class NetworkOutput:
     rotation: torch.Tensor
     grasp_score: torch.Tensor
     grasp_width: torch.Tensor
-    seed_labels: SeedLabels | None = None
 
 
 def _check_cloud(name: str, cloud: torch.Tensor) -> None:
@@ -115,22 +149,30 @@ class CrossViewGraspNet(nn.Module):
         ref: torch.Tensor,
         aux: torch.Tensor | None = None,
         T_ref_aux: torch.Tensor | None = None,
-        grasps: Sequence[Sequence[ObjectGrasps]] | None = None,
         generator: torch.Generator | None = None,
     ) -> NetworkOutput:
-        """Run the network.
+        """Both stages with the chosen template views as cylinder rotations (inference).
+
+        See :meth:`seed_stage` for the arguments; training runs the two stages itself and
+        passes the label rotations in between (:meth:`grasp_stage`).
+        """
+        return self.grasp_stage(self.seed_stage(ref, aux, T_ref_aux, generator), None, generator)
+
+    def seed_stage(
+        self,
+        ref: torch.Tensor,
+        aux: torch.Tensor | None = None,
+        T_ref_aux: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
+    ) -> SeedStage:
+        """Backbone, graspable head, FPS seeds and approach views.
 
         Args:
             ref: (B, N, 3) reference clouds in the reference camera frame [m].
             aux: (B, N', 3) aux clouds in the aux camera frame [m], or None.  With
                 ``fusion: none`` the aux view is only encoded (for the self-supervised loss).
             T_ref_aux: (B, 4, 4) or (4, 4) aux -> reference transforms; required with ``aux``.
-            grasps: per scene, the objects' grasp labels (training): seeds then get labels and
-                the label rotation of their chosen view becomes their cylinder rotation.
             generator: RNG for the training-time view sampling.
-
-        Returns:
-            NetworkOutput.
         """
         _check_cloud("ref", ref)
         B, N, _ = ref.shape
@@ -162,35 +204,41 @@ class CrossViewGraspNet(nn.Module):
         seed_index, seed_valid = farthest_point_sample(points, mask, self.config.seeds.num_seeds)
         seed_xyz = gather_points(points, seed_index)
         approach = self.approach(gather_points(point_features, seed_index), generator=generator)
+        return SeedStage(
+            points=points, objectness=objectness, graspness=graspness, ref=ref, ref_features=ref_features,
+            aux_in_ref=aux_in_ref, aux_features=aux_features, seed_index=seed_index, seed_valid=seed_valid,
+            seed_xyz=seed_xyz, seed_features=approach.features, view_score=approach.view_score,
+            view_index=approach.view_index, view_rotation=approach.rotation,
+        )
 
-        seed_labels = None
-        rotation = approach.rotation
-        if grasps is not None:
-            seed_labels = assign_seed_labels(seed_xyz, approach.view_index, grasps, self.config.grid)
-            rotation = seed_labels.rotation
-
+    def grasp_stage(
+        self, stage: SeedStage, rotation: torch.Tensor | None = None, generator: torch.Generator | None = None
+    ) -> NetworkOutput:
+        """Group around each seed in its cylinder (rotation: (B, M, 3, 3), default the chosen
+        template views), fuse, and score the A x D grasps."""
+        rotation = stage.view_rotation if rotation is None else rotation
         if self.config.fusion == "post":
-            use_aux = self.config.cross_view.aux_view and aux_in_ref is not None
-            seed_features = self.fusion(seed_xyz, approach.features, rotation, ref, ref_features,
-                                        aux_in_ref if use_aux else None, aux_features if use_aux else None)
+            use_aux = self.config.cross_view.aux_view and stage.aux_in_ref is not None
+            seed_features = self.fusion(stage.seed_xyz, stage.seed_features, rotation, stage.ref, stage.ref_features,
+                                        stage.aux_in_ref if use_aux else None,
+                                        stage.aux_features if use_aux else None, generator=generator)
         else:
-            seed_features = self.crop(seed_xyz, approach.features, rotation)
+            seed_features = self.crop(stage.seed_xyz, stage.seed_features, rotation)
         grasp_score, grasp_width = self.grasp_head(seed_features)
         return NetworkOutput(
-            points=points,
-            objectness=objectness,
-            graspness=graspness,
-            ref_features=ref_features,
-            aux_features=aux_features,
-            seed_index=seed_index,
-            seed_valid=seed_valid,
-            seed_xyz=seed_xyz,
-            view_score=approach.view_score,
-            view_index=approach.view_index,
+            points=stage.points,
+            objectness=stage.objectness,
+            graspness=stage.graspness,
+            ref_features=stage.ref_features,
+            aux_features=stage.aux_features,
+            seed_index=stage.seed_index,
+            seed_valid=stage.seed_valid,
+            seed_xyz=stage.seed_xyz,
+            view_score=stage.view_score,
+            view_index=stage.view_index,
             rotation=rotation,
             grasp_score=grasp_score,
             grasp_width=grasp_width,
-            seed_labels=seed_labels,
         )
 
 

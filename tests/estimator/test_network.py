@@ -16,7 +16,14 @@ from estimator.model.attention import AlternatingAttention, PooledFusion, Positi
 from estimator.model.config import CylinderConfig, EstimatorConfig, load_estimator_config
 from estimator.model.grouping import CloudCrop, cylinder_group
 from estimator.model.heads import ApproachHead, GraspableHead, GraspHead
-from estimator.model.losses import GraspLabels, ObjectGrasps, ViewPairs, compute_loss
+from estimator.model.losses import (
+    GraspLabels,
+    ObjectGrasps,
+    SeedLabels,
+    ViewPairs,
+    assign_seed_labels,
+    compute_loss,
+)
 from estimator.model.network import CrossViewGraspNet, NetworkOutput, decode_grasps
 from estimator.model.sampling import farthest_point_sample
 
@@ -242,17 +249,20 @@ def _grasps(rng, ref, num_objects=2, P=40, V=300):
     return objects
 
 
-def _train_step(cfg: EstimatorConfig, rng) -> tuple[CrossViewGraspNet, NetworkOutput]:
+def _train_step(cfg: EstimatorConfig, rng) -> tuple[CrossViewGraspNet, NetworkOutput, SeedLabels]:
     torch.manual_seed(0)
     net = CrossViewGraspNet(cfg.model).train()
     ref, aux, T = _scene(rng)
     refs = torch.tensor(np.stack([ref, ref[::-1].copy()]), dtype=torch.float32)
     auxs = torch.tensor(np.stack([aux, aux]), dtype=torch.float32)
-    out = net(refs, auxs, torch.tensor(T), grasps=[_grasps(rng, ref), _grasps(rng, ref, 1)],
-              generator=torch.Generator().manual_seed(0))
+    gen = torch.Generator().manual_seed(0)
+    stage = net.seed_stage(refs, auxs, torch.tensor(T), generator=gen)
+    seed_labels = assign_seed_labels(stage.seed_xyz, stage.view_index, [_grasps(rng, ref), _grasps(rng, ref, 1)],
+                                     cfg.model.grid, cfg.loss.view_mu_threshold)
+    out = net.grasp_stage(stage, seed_labels.rotation, generator=gen)
     Np = out.points.shape[1]
     labels = GraspLabels(objectness=torch.tensor(rng.integers(0, 2, (2, Np))), graspness=torch.rand(2, Np),
-                         seeds=out.seed_labels)
+                         seeds=seed_labels)
     idx = torch.tensor(rng.integers(0, 512, (40, 2)))
     pairs = ViewPairs(matches=torch.cat([torch.zeros(40, 1, dtype=torch.long), idx], 1),
                       non_matches=torch.cat([torch.ones(40, 1, dtype=torch.long), idx.flip(1)], 1),
@@ -260,27 +270,27 @@ def _train_step(cfg: EstimatorConfig, rng) -> tuple[CrossViewGraspNet, NetworkOu
     loss = compute_loss(out, labels, cfg.loss, pairs)
     assert torch.isfinite(loss.total)
     loss.total.backward()
-    return net, out
+    return net, out, seed_labels
 
 
 def test_output_shapes_of_the_full_network():
     cfg = tiny_config()
-    net, out = _train_step(cfg, np.random.default_rng(1))
+    net, out, seed_labels = _train_step(cfg, np.random.default_rng(1))
     M, C, V = cfg.model.seeds.num_seeds, cfg.model.backbone.feature_dim, cfg.model.grid.num_views
     assert out.points.shape == (2, 512, 3) and out.objectness.shape == (2, 512, 2) and out.graspness.shape == (2, 512)
     assert out.ref_features.shape == out.aux_features.shape == (2, 512, C)
     assert out.seed_xyz.shape == (2, M, 3) and out.seed_index.shape == out.seed_valid.shape == (2, M)
     assert out.view_score.shape == (2, M, V) and out.rotation.shape == (2, M, 3, 3)
     assert out.grasp_score.shape == out.grasp_width.shape == (2, M, 12, 4)
-    assert out.seed_labels.score.shape == (2, M, 12, 4)
-    torch.testing.assert_close(out.rotation, out.seed_labels.rotation)  # training crops with label rotations
+    assert seed_labels.score.shape == (2, M, 12, 4)
+    torch.testing.assert_close(out.rotation, seed_labels.rotation)  # training crops with label rotations
     torch.testing.assert_close(out.seed_xyz, torch.gather(out.points, 1, out.seed_index[..., None].expand(-1, -1, 3)))
 
 
 def test_gradients_reach_every_parameter_with_all_switches_on():
     cfg = tiny_config()
     assert cfg.model.fusion == "post" and cfg.loss.spacon and cfg.loss.dirdis
-    net, _ = _train_step(cfg, np.random.default_rng(2))
+    net, _, _ = _train_step(cfg, np.random.default_rng(2))
     no_grad = [n for n, p in net.named_parameters() if p.grad is None or not bool(p.grad.abs().sum() > 0)]
     assert no_grad == []
     assert all(torch.isfinite(p.grad).all() for p in net.parameters())
@@ -293,7 +303,7 @@ def test_gradients_reach_every_parameter_with_all_switches_on():
 ])
 def test_each_ablation_trains_and_predicts(change):
     cfg = tiny_config(**change)
-    net, out = _train_step(cfg, np.random.default_rng(4))
+    net, out, _ = _train_step(cfg, np.random.default_rng(4))
     assert all(p.grad is not None for p in net.parameters())
     if change.get("fusion") == "pre":
         assert out.points.shape[1] == 1024  # reference points, then aux points in the reference frame
@@ -308,7 +318,7 @@ def test_each_ablation_trains_and_predicts(change):
 def test_self_supervised_switches_off_zero_their_terms():
     cfg = tiny_config()
     cfg = dataclasses.replace(cfg, loss=dataclasses.replace(cfg.loss, spacon=False, dirdis=False))
-    net, _ = _train_step(cfg, np.random.default_rng(6))
+    net, _, _ = _train_step(cfg, np.random.default_rng(6))
     assert all(p.grad is not None for p in net.parameters())
 
 

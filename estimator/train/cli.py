@@ -1,0 +1,133 @@
+"""``grasp-train``: train the cross-view (or single-view / pre-fusion) grasp network.
+
+Examples:
+    # CPU smoke run on the mini preset (minutes)
+    grasp-datagen --out data/mini --preset mini
+    grasp-train --config configs/estimator/tiny.yaml --data data/mini --out runs/train_smoke --max-steps 20
+
+    # the shipped cpu_small model (2 cores, about 2 hours, resumable)
+    grasp-train --config configs/estimator/cpu_small.yaml --data data/cpu --out runs/cpu_small_crossview \\
+        --time-budget-min 110
+    grasp-train ... --resume          # continue after a stop, a crash or the time budget
+
+    # GraspNet-1Billion on 8 GPUs (one node)
+    torchrun --nproc_per_node 8 -m estimator.train.cli --config configs/estimator/paper.yaml \\
+        --data /data/graspnet --out runs/paper --device cuda
+
+Exit codes: 0 trained (or stopped cleanly by a signal or the budget, with ``last.pt`` written),
+1 training failed (a non-finite loss), 2 bad input (config, data, checkpoint, command line).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import shlex
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+import torch.distributed as dist
+
+from estimator.config import ConfigError
+from estimator.data.layout import split_scenes
+from estimator.data.reader import DatasetFileError
+from estimator.model.checkpoint import CheckpointError
+from estimator.model.config import load_estimator_config
+
+__all__ = ["main"]
+
+
+def _device(name: str) -> str:
+    local = int(os.environ.get("LOCAL_RANK", "0"))
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda":
+        if not torch.cuda.is_available():
+            raise ConfigError("--device cuda, but torch sees no CUDA device (is the CUDA build of torch installed?)")
+        return f"cuda:{local}"
+    if name != "cpu" and not name.startswith("cuda:"):
+        raise ConfigError(f"--device must be auto, cpu, cuda or cuda:N, got {name!r}")
+    return name
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="grasp-train", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="\n\n".join(__doc__.split("\n\n")[1:]))
+    p.add_argument("--config", required=True, type=Path, help="estimator YAML (configs/estimator/*.yaml)")
+    p.add_argument("--data", required=True, type=Path, help="dataset root in the GraspNet layout")
+    p.add_argument("--out", required=True, type=Path, help="output folder (checkpoints, metrics, plots)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--epochs", type=int, default=None, help="override train.epochs")
+    p.add_argument("--max-steps", type=int, default=None, help="stop after this many steps in all")
+    p.add_argument("--time-budget-min", type=float, default=None,
+                   help="stop (with a checkpoint) after this many minutes of this invocation")
+    p.add_argument("--splits", default="graspnet",
+                   help="'graspnet' (real dataset) or a preset YAML with a 'splits' mapping (configs/data/*.yaml)")
+    p.add_argument("--train-split", default="train", help="split to train on (default: train)")
+    p.add_argument("--device", default="auto", help="auto, cpu, cuda (cuda:LOCAL_RANK under torchrun) or cuda:N")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    for flag, value in (("--epochs", args.epochs), ("--max-steps", args.max_steps), ("--threads", args.threads)):
+        if value is not None and value <= 0:
+            _parser().error(f"{flag} must be > 0, got {value}")
+    if args.time_budget_min is not None and not args.time_budget_min > 0:
+        _parser().error(f"--time-budget-min must be > 0, got {args.time_budget_min}")
+    from estimator.evaluate import _load_splits
+    from estimator.train.trainer import Trainer
+
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    try:
+        config = load_estimator_config(args.config)
+        if args.epochs is not None:
+            config = dataclasses.replace(config, train=dataclasses.replace(config.train, epochs=args.epochs))
+        device = _device(args.device)
+        if distributed:
+            backend = "nccl" if device.startswith("cuda") else "gloo"
+            if device.startswith("cuda"):
+                torch.cuda.set_device(torch.device(device))
+            dist.init_process_group(backend=backend)
+        splits = _load_splits(args.splits)
+        train_scenes = split_scenes(args.train_split, splits)
+        val_split = config.train.val_split
+        val_scenes = split_scenes(val_split, splits) if val_split in splits and config.train.val_frames else []
+        if args.resume and not (args.out / "last.pt").is_file():
+            raise FileNotFoundError(f"--resume: no {args.out / 'last.pt'} to continue from")
+        if not args.resume and (args.out / "last.pt").exists():
+            raise FileExistsError(f"{args.out} already holds a run (last.pt): pass --resume to continue it "
+                                  "or choose another --out")
+        command = shlex.join(["grasp-train", *(sys.argv[1:] if argv is None else argv)])
+        trainer = Trainer(config, args.data, args.out, train_scenes, val_scenes, device=device, command=command)
+        if args.resume:
+            trainer.load_state(args.out / "last.pt")
+        budget = None if args.time_budget_min is None else 60.0 * args.time_budget_min
+        result = trainer.train(max_steps=args.max_steps, time_budget_s=budget)
+    except (ConfigError, DatasetFileError, CheckpointError, FileNotFoundError, FileExistsError, KeyError,
+            ValueError) as exc:
+        print(f"grasp-train: error: {exc}", file=sys.stderr)
+        return 2
+    except FloatingPointError as exc:
+        print(f"grasp-train: training diverged: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if distributed and dist.is_initialized():
+            dist.destroy_process_group()
+    if trainer.rank == 0:
+        loss = ", ".join(f"{k} {v:.4g}" for k, v in result.last_loss.items())
+        print(f"grasp-train: {result.step} steps ({result.epoch} epochs, {result.wall_s / 60:.1f} min), "
+              f"stopped by {result.stopped_by}; last loss: {loss}")
+        print(f"wrote {args.out}/model.pt (weights + config), last.pt (resume state), metrics.jsonl, loss.png")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
