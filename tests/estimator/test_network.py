@@ -127,7 +127,7 @@ def _inside_numpy(points, center, R, cyl: CylinderConfig) -> set[int]:
     return set(np.flatnonzero(inside).tolist())
 
 
-@pytest.mark.parametrize("selection", ["nearest", "index_order"])
+@pytest.mark.parametrize("selection", ["random", "nearest", "index_order"])
 def test_grouping_returns_exactly_the_points_inside_the_cylinder(selection):
     rng = np.random.default_rng(3)
     cyl = CylinderConfig()
@@ -157,6 +157,42 @@ def test_grouping_selection_nearest_vs_index_order_and_padding():
     padded = cylinder_group(points, center, R, 8, cyl, "index_order")
     assert padded.valid[0, 0].tolist() == [True] * 5 + [False] * 3
     assert padded.index[0, 0, 5:].tolist() == [0, 0, 0]  # empty slots repeat the first hit
+
+
+def test_grouping_random_selection_spreads_the_tokens_over_the_cylinder():
+    rng = np.random.default_rng(5)
+    cyl = CylinderConfig()
+    points = torch.tensor(rng.uniform(-0.06, 0.06, size=(1, 4000, 3)), dtype=torch.float32)
+    centers = torch.zeros(1, 1, 3)
+    R = torch.eye(3).expand(1, 1, 3, 3)
+    gen = torch.Generator().manual_seed(1)
+    group = cylinder_group(points, centers, R, 8, cyl, "random", generator=gen)
+    near = cylinder_group(points, centers, R, 8, cyl, "nearest")
+    assert group.valid.all()
+    inside = _inside_numpy(points[0].double().numpy(), np.zeros(3), np.eye(3), cyl)
+    assert set(group.index[0, 0].tolist()) <= inside and len(inside) > 200
+    dist_random = group.local.norm(dim=-1).median()
+    dist_near = near.local.norm(dim=-1).median()
+    assert dist_near < 0.01 and dist_random > 0.025  # uniform in the cylinder: a median of about 3.5 cm
+    again = cylinder_group(points, centers, R, 8, cyl, "random", generator=torch.Generator().manual_seed(1))
+    other = cylinder_group(points, centers, R, 8, cyl, "random", generator=torch.Generator().manual_seed(2))
+    assert torch.equal(again.index, group.index) and not torch.equal(other.index, group.index)
+    default = cylinder_group(points, centers, R, 8, cyl, "random")
+    assert torch.equal(default.index, cylinder_group(points, centers, R, 8, cyl, "random").index)
+
+
+def test_alignment_gate_keeps_only_near_mutual_matches():
+    ref = torch.tensor([[[[0.0, 0, 0], [0.004, 0, 0], [0.0, 0.03, 0]]]])
+    aux = torch.tensor([[[[0.002, 0, 0], [0.0, -0.03, 0], [0.0, 0.0, 0.04]]]])
+    feats = torch.ones(1, 1, 3, 4)
+    valid = torch.ones(1, 1, 3, dtype=torch.bool)
+    loose = similarity_align(ref, feats, valid, aux, feats, valid, 1.0, 0.05)
+    assert loose.valid.all()  # the ungated argmax pairs every point with something
+    gated = similarity_align(ref, feats, valid, aux, feats, valid, 1.0, 0.05, max_distance_m=0.015)
+    assert gated.valid[0, 0].tolist() == [True, True, False]  # (0, 0.03, 0) has no aux point within 1.5 cm
+    mutual = similarity_align(ref, feats, valid, aux, feats, valid, 1.0, 0.05, max_distance_m=0.015, mutual=True)
+    # both near reference points pick aux slot 0, whose own best match is one of them only
+    assert mutual.match[0, 0, :2].tolist() == [0, 0] and mutual.valid[0, 0].tolist().count(True) == 1
 
 
 def test_cloud_crop_shapes():
