@@ -69,3 +69,29 @@ inference:
     translation_thresh_m: 0.03
     rotation_thresh_deg: 30.0
   top_k: 50
+train:
+  batch_size: 2
+  epochs: 10                 # the shipped run stops earlier, on its time budget (see checkpoints/*.md)
+  lr: 0.001
+  lr_schedule: exp           # GSNet: lr x 0.95^epoch
+  lr_decay: 0.95
+  weight_decay: 0.0
+  grad_clip_norm: 10.0
+  bn_momentum_init: 0.5
+  bn_momentum_decay: 0.5
+  bn_momentum_step_epochs: 2
+  bn_momentum_min: 0.001
+  aux_view: uniform          # the paper: any other view of the scene, drawn anew every epoch
+  aux_angle_deg: [0.0, 180.0]
+  mirror: true
+  rotation_deg: 30.0
+  grasp_points_per_object: null
+  max_non_matches: 2048
+  label_cache_objects: 128
+  num_workers: 0
+  log_every_steps: 10
+  checkpoint_every_steps: 100
+  val_split: test_seen
+  val_frames: 8
+  amp: none
+  seed: 0

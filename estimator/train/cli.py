@@ -10,6 +10,10 @@ Examples:
         --time-budget-min 110
     grasp-train ... --resume          # continue after a stop, a crash or the time budget
 
+    # the single-view model of the same size: any config key can be overridden
+    grasp-train --config configs/estimator/cpu_small.yaml --set model.fusion=none --set loss.spacon=false \
+        --set loss.dirdis=false --data data/cpu --out runs/cpu_small_single
+
     # GraspNet-1Billion on 8 GPUs (one node)
     torchrun --nproc_per_node 8 -m estimator.train.cli --config configs/estimator/paper.yaml \\
         --data /data/graspnet --out runs/paper --device cuda
@@ -30,12 +34,13 @@ from pathlib import Path
 
 import torch
 import torch.distributed as dist
+import yaml
 
-from estimator.config import ConfigError
+from estimator.config import ConfigError, from_dict, load_yaml
 from estimator.data.layout import split_scenes
 from estimator.data.reader import DatasetFileError
 from estimator.model.checkpoint import CheckpointError
-from estimator.model.config import load_estimator_config
+from estimator.model.config import EstimatorConfig
 
 __all__ = ["main"]
 
@@ -53,6 +58,29 @@ def _device(name: str) -> str:
     return name
 
 
+def load_config_with_overrides(path: Path, overrides: Sequence[str]) -> EstimatorConfig:
+    """The estimator config at ``path`` with dotted ``KEY=VALUE`` overrides (YAML values) applied
+    before the strict load, so a wrong key or value is reported like one in the file."""
+    data = load_yaml(path)
+    if not isinstance(data, dict):
+        raise ConfigError("expected a mapping at the top level", source=str(path))
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        parts = key.strip().split(".")
+        if not sep or not all(parts):
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE with a dotted key, e.g. model.fusion=none")
+        node = data
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {item!r}: {part!r} is not a section", source=str(path))
+        try:
+            node[parts[-1]] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--set {item!r}: the value is not YAML ({exc})") from None
+    return from_dict(EstimatorConfig, data, source=f"{path}" + (" with --set" if overrides else ""))
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="grasp-train", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -60,6 +88,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--config", required=True, type=Path, help="estimator YAML (configs/estimator/*.yaml)")
     p.add_argument("--data", required=True, type=Path, help="dataset root in the GraspNet layout")
     p.add_argument("--out", required=True, type=Path, help="output folder (checkpoints, metrics, plots)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, e.g. model.fusion=none (YAML value; repeatable)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--epochs", type=int, default=None, help="override train.epochs")
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many steps in all")
@@ -87,7 +117,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         torch.set_num_threads(args.threads)
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
     try:
-        config = load_estimator_config(args.config)
+        config = load_config_with_overrides(args.config, args.set)
         if args.epochs is not None:
             config = dataclasses.replace(config, train=dataclasses.replace(config.train, epochs=args.epochs))
         device = _device(args.device)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from estimator.config import to_dict
+from estimator.config import ConfigError, to_dict
 from estimator.data.layout import split_scenes
 from estimator.evaluate import dump_path
 from estimator.geometry import transform_points
@@ -199,6 +199,18 @@ def test_grasp_predict_writes_dumps_for_every_frame_of_the_split(tmp_path, capsy
     auxes = [int(line.split(",")[2]) for line in pairs[1:]]
     assert all(a != r for r, a in enumerate(auxes))
     assert "grasp-eval --dump" in capsys.readouterr().out
+
+
+def test_set_overrides_any_key_and_bad_overrides_name_the_key(tmp_path):
+    cfg = cli.load_config_with_overrides(TINY, ["model.fusion=none", "loss.spacon=false", "train.lr=0.0005"])
+    assert cfg.model.fusion == "none" and not cfg.loss.spacon and cfg.train.lr == 0.0005
+    assert cfg.model.backbone == load_estimator_config(TINY).model.backbone
+    with pytest.raises(ConfigError, match="model.fusoin"):
+        cli.load_config_with_overrides(TINY, ["model.fusoin=none"])
+    with pytest.raises(ConfigError, match="KEY=VALUE"):
+        cli.load_config_with_overrides(TINY, ["model.fusion"])
+    with pytest.raises(ConfigError, match="train.lr"):
+        cli.load_config_with_overrides(TINY, ["train.lr=-1"])
 
 
 @pytest.mark.parametrize("case", ["exists", "no_state", "corrupt", "bad_steps"])
