@@ -1,15 +1,17 @@
 """Mock clutter-removal benchmark: declutter/grasp success over seeds, and cycle time by stage.
 
-    python benchmarks/app.py [--config configs/app/mock_demo.yaml] [--seeds 0-9]
+    python benchmarks/app.py [--config configs/app/mock_demo.yaml] [--seeds 0-9] [--checkpoint C.pt]
 
 Every run uses the config's mock world (noise and camera-mount error as configured) with the
-scene seed replaced; the estimator is the config's.  Stage times are per cycle, averaged over all
-cycles of all runs: capture (moves to both views + frames), estimate, select+plan, execute.
+scene seed replaced; the estimator is the config's, or the learned checkpoint given by
+``--checkpoint`` (then the section of RESULTS.md is ``app_<checkpoint name>``).  Stage times are
+per cycle, averaged over all cycles of all runs: capture (moves to both views + frames), estimate, select+plan, execute.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shutil
 import sys
 import tempfile
@@ -21,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from _results import write_section  # noqa: E402
 
-from robot_app.app_config import load_app_config  # noqa: E402
+from robot_app.app_config import EstimatorSpec, load_app_config  # noqa: E402
 from robot_app.backends.factory import parse_mock  # noqa: E402
 from robot_app.session import open_session  # noqa: E402
 
@@ -37,8 +39,13 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", default="configs/app/mock_demo.yaml")
     parser.add_argument("--seeds", default="0-9", help="e.g. 0-9 or 1,4,7")
+    parser.add_argument("--checkpoint", type=Path, default=None, help="run this learned checkpoint instead")
     args = parser.parse_args()
     cfg = load_app_config(args.config)
+    section = "app"
+    if args.checkpoint is not None:
+        cfg = dataclasses.replace(cfg, estimator=EstimatorSpec(type="learned", checkpoint=args.checkpoint.resolve()))
+        section = f"app_{args.checkpoint.stem}"
     rows, stages, cycles = [], {}, 0
     successes = objects = attempts = 0
     tmp = Path(tempfile.mkdtemp(prefix="crossgrasp-bench-"))
@@ -60,7 +67,8 @@ def main() -> int:
     per_cycle = {k: v / cycles for k, v in stages.items()}
     mock = parse_mock(cfg.mock)
     lines = [
-        f"- estimator: `{cfg.estimator.type}`; mock: depth noise {'on' if mock.depth_noise else 'off'}, "
+        f"- estimator: `{cfg.estimator.type}`{'' if args.checkpoint is None else f' ({args.checkpoint.as_posix()})'}; "
+        f"mock: depth noise {'on' if mock.depth_noise else 'off'}, "
         f"camera-mount error {mock.mount_error_m * 1e3:.1f} mm / {mock.mount_error_deg} deg, "
         f"friction mu {mock.friction_mu}, scene {mock.scene.layout} x {mock.scene.num_objects} "
         f"({mock.scene.object_split} objects)",
@@ -74,7 +82,7 @@ def main() -> int:
         *rows,
     ]
     print("\n".join(lines))
-    write_section("app", lines)
+    write_section(section, lines)
     return 0
 
 
