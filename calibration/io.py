@@ -15,10 +15,8 @@ interrupted run leaves a solvable folder.
 
 from __future__ import annotations
 
-import contextlib
 import datetime
-import os
-import tempfile
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,6 +29,7 @@ from calibration.board import BoardSpec
 from calibration.solve import HandEyeResult, HandEyeSolution
 from estimator.config import ConfigError, load_config, to_dict
 from estimator.geometry import quat_xyzw_from_matrix
+from estimator.io import atomic_write
 from robot_app.backends.base import CameraIntrinsics, RGBDFrame
 
 __all__ = [
@@ -52,41 +51,21 @@ BACKUP_SUFFIX = ".bak"
 def atomic_write_text(path: str | Path, text: str, *, keep_backup: bool = True) -> Path | None:
     """Replace ``path`` with ``text`` so that readers see the old file or the new one, never a mix.
 
-    The text goes to a temporary file in the same folder, is fsynced, then renamed over ``path``; the
-    folder is fsynced after.  With ``keep_backup`` the previous file is first copied (atomically too) to
-    ``<path>.bak``.  On any error before the rename the old file is untouched and the temporary removed.
+    ``estimator.io.atomic_write`` does the writing (temporary file, fsync, rename, folder fsync; a
+    replaced file keeps its mode, a new one gets 0o666 minus the umask).  With ``keep_backup`` the
+    previous file is first copied (atomically too, with its mode) to ``<path>.bak``.  On any error
+    before the rename the old file is untouched and the temporary removed.
 
     Returns:
         The backup path, or None when there was no previous file (or no backup wanted).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     backup = None
     if keep_backup and path.is_file():
         backup = path.with_name(path.name + BACKUP_SUFFIX)
-        _replace_with(backup, path.read_bytes())
-    _replace_with(path, text.encode())
+        atomic_write(backup, path.read_bytes(), mode=stat.S_IMODE(path.stat().st_mode))
+    atomic_write(path, text)
     return backup
-
-
-def _replace_with(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    # The rename is durable only once the folder entry is on disk.
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
 
 
 class _Dumper(yaml.SafeDumper):
@@ -189,6 +168,13 @@ def read_color(folder: str | Path, record: CaptureRecord) -> NDArray[np.uint8]:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
+def _write_png(path: Path, image: NDArray) -> None:
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise OSError(f"could not encode {path} as PNG")
+    atomic_write(path, buf.tobytes())
+
+
 class CaptureWriter:
     """Saves every pose of a run into ``folder`` as it is taken."""
 
@@ -210,11 +196,9 @@ class CaptureWriter:
         """Write the frame's images and append its record (capture.yaml is rewritten atomically)."""
         index = len(self._manifest.records)
         color, depth = f"{index:03d}_color.png", f"{index:03d}_depth.png"
-        if not cv2.imwrite(str(self.folder / color), cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR)):
-            raise OSError(f"could not write {self.folder / color}")
-        depth_mm = np.clip(np.rint(np.nan_to_num(frame.depth_m) * 1000.0), 0, 65535).astype(np.uint16)
-        if not cv2.imwrite(str(self.folder / depth), depth_mm):
-            raise OSError(f"could not write {self.folder / depth}")
+        _write_png(self.folder / color, cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
+        _write_png(self.folder / depth,
+                   np.clip(np.rint(np.nan_to_num(frame.depth_m) * 1000.0), 0, 65535).astype(np.uint16))
         record = CaptureRecord(index, color, depth, tuple(_floats(q)), _floats(T_base_flange))
         self._manifest.records.append(record)
         self._flush()

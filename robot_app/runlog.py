@@ -5,7 +5,10 @@
 * ``frames/cycle_XXX_{ref,aux}.npz``: colour (uint8 RGB), depth [m], K, T_base_camera.
 * ``candidates/cycle_XXX.npy``: the estimator's grasps in the reference camera frame, (N, 17)
   GraspNet rows; ``chosen`` index and status go into the events.
-* ``summary.json`` (atomic write) and ``report.html`` (see ``robot_app.report``).
+* ``summary.json`` and ``report.html`` (see ``robot_app.report``).
+
+Every file but the events is written with ``estimator.io.atomic_write`` (temporary file, fsync,
+rename, folder fsync); ``atomic_write_text`` is re-exported here for the report.
 """
 
 from __future__ import annotations
@@ -22,19 +25,9 @@ from typing import Any
 import numpy as np
 
 from estimator.grasp import GraspSet
+from estimator.io import atomic_write, atomic_write_text
 
 __all__ = ["RunLog", "atomic_write_text", "read_events"]
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temp file + fsync + rename (never a half-written file)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def _jsonable(value: Any) -> Any:
@@ -106,22 +99,15 @@ class RunLog:
                    T_base_camera: np.ndarray) -> Path:
         """Store one capture; returns its path (relative paths go into the events)."""
         path = self.run_dir / "frames" / f"cycle_{cycle:03d}_{view}.npz"
-        tmp = path.with_name(f".{path.stem}.tmp.npz")
-        np.savez_compressed(tmp, color=color, depth_m=depth_m.astype(np.float32), K=K, T_base_camera=T_base_camera)
-        os.replace(tmp, path)
-        return path
+        return atomic_write(path, lambda f: np.savez_compressed(
+            f, color=color, depth_m=depth_m.astype(np.float32), K=K, T_base_camera=T_base_camera))
 
     def save_candidates(self, cycle: int, grasps: GraspSet) -> Path:
         path = self.run_dir / "candidates" / f"cycle_{cycle:03d}.npy"
-        tmp = path.with_name(f".{path.stem}.tmp.npy")
-        np.save(tmp, grasps.to_array(np.float64))
-        os.replace(tmp, path)
-        return path
+        return atomic_write(path, lambda f: np.save(f, grasps.to_array(np.float64)))
 
     def write_json(self, name: str, data: Any) -> Path:
-        path = self.run_dir / name
-        atomic_write_text(path, json.dumps(_jsonable(data), indent=2) + "\n")
-        return path
+        return atomic_write_text(self.run_dir / name, json.dumps(_jsonable(data), indent=2) + "\n")
 
     def close(self) -> None:
         if not self._file.closed:

@@ -2,14 +2,13 @@
 
 The config is stored as plain data (``estimator.config.to_dict``) so the file loads with
 ``torch.load(weights_only=True)``; loading rebuilds the network from it, never from a file
-name or a YAML file next to the checkpoint.  Files are written to a temporary name in the
-same directory and renamed, so a crash never leaves a half-written checkpoint.
+name or a YAML file next to the checkpoint.  Files are written with ``estimator.io.atomic_write``
+(temporary file, fsync, rename, folder fsync; mode from the umask or the replaced file), so a crash
+never leaves a half-written checkpoint.  Weights holding NaN or inf are refused on save and on load.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,11 +17,12 @@ from typing import Any
 import torch
 
 from estimator.config import ConfigError, from_dict, to_dict
+from estimator.io import atomic_write
 from estimator.model.config import EstimatorConfig
 from estimator.model.network import CrossViewGraspNet
 
-__all__ = ["CHECKPOINT_FORMAT", "Checkpoint", "CheckpointError", "check_state_dict", "load_checkpoint",
-           "save_checkpoint"]
+__all__ = ["CHECKPOINT_FORMAT", "Checkpoint", "CheckpointError", "check_finite", "check_state_dict",
+           "load_checkpoint", "save_checkpoint"]
 
 CHECKPOINT_FORMAT = "crossgrasp-estimator-1"
 _PLAIN = (str, int, float, bool, type(None))
@@ -57,28 +57,33 @@ def _check_plain(value: Any, where: str) -> None:
 def save_checkpoint(
     path: str | Path, model: torch.nn.Module, config: EstimatorConfig, metadata: Mapping[str, Any] | None = None
 ) -> Path:
-    """Write ``model``'s weights with ``config`` and plain ``metadata`` atomically to ``path``."""
+    """Write ``model``'s weights with ``config`` and plain ``metadata`` atomically to ``path``.
+
+    Raises:
+        CheckpointError: non-plain metadata, or a weight tensor holding NaN or inf (a diverged
+            run must not overwrite a good checkpoint); nothing is written then.
+    """
     path = Path(path)
     meta = dict(metadata or {})
     _check_plain(meta, "metadata")
+    check_finite(model.state_dict(), f"{path} (not written)")
     payload = {
         "format": CHECKPOINT_FORMAT,
         "config": to_dict(config),
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
         "metadata": meta,
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda f: torch.save(payload, f))
     return path
+
+
+def check_finite(state_dict: Mapping[str, torch.Tensor], source: str) -> None:
+    """Raise CheckpointError naming every floating-point tensor that holds NaN or inf."""
+    bad = sorted(k for k, v in state_dict.items()
+                 if isinstance(v, torch.Tensor) and v.is_floating_point() and not bool(torch.isfinite(v).all()))
+    if bad:
+        shown = ", ".join(bad[:8]) + (f", ... ({len(bad)} in all)" if len(bad) > 8 else "")
+        raise CheckpointError(f"{source}: {len(bad)} weight tensor(s) hold NaN or inf: {shown}")
 
 
 def check_state_dict(model: torch.nn.Module, state_dict: Mapping[str, torch.Tensor], source: str) -> None:
@@ -105,8 +110,9 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Che
 
     Raises:
         FileNotFoundError: no file at ``path``.
-        CheckpointError: not a checkpoint of this format, a bad config, or weights that do not
-            fit the network (every missing / unexpected / mis-shaped key is listed).
+        CheckpointError: an empty, truncated or foreign file, a bad config, weights that do not
+            fit the network (every missing / unexpected / mis-shaped key is listed) or that hold
+            NaN or inf.
     """
     path = Path(path)
     if not path.is_file():
@@ -128,5 +134,6 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Che
     if not isinstance(state_dict, dict):
         raise CheckpointError(f"{path}: has no state_dict")
     check_state_dict(model, state_dict, str(path))
+    check_finite(state_dict, str(path))
     model.load_state_dict(state_dict)
     return Checkpoint(model=model.to(device).eval(), config=config, metadata=dict(payload.get("metadata") or {}))

@@ -37,7 +37,8 @@ and label code, graspnetAPI's loadGrasp, ANDs them with ``scores > 0``).
 Label images mark only pixels with a depth return: GraspNet's workspace mask takes the box of
 all foreground pixels, and one without depth projects to the camera origin.
 
-Resumable and shardable: every file is written to ``.NAME.PID.part`` and renamed; existing files
+Resumable and shardable: every file is written to ``.NAME.PID.part``, fsync'ed and renamed
+(``estimator.io.atomic_write``); existing files
 are kept, so a killed run restarts where it stopped (removing the temp files of dead writers).
 Object labels are computed once (the first shard that needs one writes it; labels are
 deterministic, so two shards racing on one object write identical files).  Randomness is seeded
@@ -60,7 +61,6 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import IO
 
 import cv2
 import numpy as np
@@ -78,6 +78,7 @@ from estimator.data.reader import DatasetFileError, GraspNetReader, WorkspaceCon
 from estimator.evaluate import GRASPNET_ANALYSIS, GRASPNET_GRIPPER_PATH
 from estimator.geometry import generate_views, invert, transform_points, viewpoint_to_rotation
 from estimator.gripper import GripperConfig, load_gripper
+from estimator.io import TEMP_SUFFIX, atomic_write, temp_writer_pid
 from estimator.synthetic.noise import DepthNoiseConfig
 from estimator.synthetic.objects import ObjectLibrary, load_object_split
 from estimator.synthetic.render import PinholeCamera, look_at
@@ -223,36 +224,24 @@ def farthest_points(points: NDArray, k: int, rng: np.random.Generator) -> NDArra
     return chosen
 
 
-# --- atomic file writing -----------------------------------------------------------------
-PART_SUFFIX = ".part"
-
-
-def _atomic(path: Path, write: Callable[[IO[bytes]], None]) -> None:
-    """Write through ``write(file)`` into ``.NAME.PID.part`` next to ``path``, then rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}{PART_SUFFIX}")
-    with tmp.open("wb") as fh:
-        write(fh)
-    os.replace(tmp, path)
-
-
+# --- atomic file writing (estimator.io.atomic_write: temp file, fsync, rename, folder fsync) ----
 def _write_png(path: Path, image: NDArray) -> None:
     ok, buf = cv2.imencode(".png", image)
     if not ok:
         raise OSError(f"{path}: PNG encoding failed")
-    _atomic(path, lambda fh: fh.write(buf.tobytes()))
+    atomic_write(path, buf.tobytes())
 
 
 def _write_npy(path: Path, array: NDArray) -> None:
-    _atomic(path, lambda fh: np.save(fh, array))
+    atomic_write(path, lambda fh: np.save(fh, array))
 
 
 def _write_npz(path: Path, **arrays: NDArray) -> None:
-    _atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
+    atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
 
 
 def _write_text(path: Path, text: str) -> None:
-    _atomic(path, lambda fh: fh.write(text.encode()))
+    atomic_write(path, text)
 
 
 def _write_meta(path: Path, object_ids: Sequence[int], T_camera_objects: NDArray, K: NDArray) -> None:
@@ -263,7 +252,7 @@ def _write_meta(path: Path, object_ids: Sequence[int], T_camera_objects: NDArray
         "intrinsic_matrix": np.asarray(K, dtype=np.float64),
         "factor_depth": np.array([[FACTOR_DEPTH]]),
     }
-    _atomic(path, lambda fh: scipy.io.savemat(fh, mat))
+    atomic_write(path, lambda fh: scipy.io.savemat(fh, mat))
 
 
 def annotation_xml(object_ids: Sequence[int], T_camera_objects: NDArray) -> str:
@@ -516,7 +505,7 @@ def _object_job(args: tuple[Path, DatagenConfig, int]) -> int:
     points_path = layout.path("model_points", obj=obj)
     if not points_path.exists():
         pts, _ = trimesh.sample.sample_surface(mesh, cfg.labels.model_points, seed=rng)
-        _atomic(points_path, lambda fh: fh.write(_ply_points(pts)))
+        atomic_write(points_path, _ply_points(pts))
     mesh_path = layout.path("model_mesh", obj=obj)
     if not mesh_path.exists():
         _write_text(mesh_path, trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_texture=False))
@@ -595,9 +584,9 @@ def _remove_partial(out: Path) -> int:
     """Delete temp files that killed runs left behind (not those of live writers, e.g. other
     shards); returns how many."""
     removed = 0
-    for p in out.rglob(f".*{PART_SUFFIX}") if out.exists() else []:
-        pid = p.name[: -len(PART_SUFFIX)].rsplit(".", 1)[-1]
-        if not (pid.isdigit() and _alive(int(pid))):
+    for p in out.rglob(f".*{TEMP_SUFFIX}") if out.exists() else []:
+        pid = temp_writer_pid(p)
+        if pid is None or not _alive(pid):
             p.unlink(missing_ok=True)
             removed += 1
     return removed

@@ -11,7 +11,7 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-import calibration.io as cio
+import estimator.io as eio
 from calibration.board import BoardSpec
 from calibration.io import CaptureWriter, atomic_write_text, load_capture, read_color, write_hand_eye
 from calibration.solve import solve_hand_eye
@@ -75,7 +75,7 @@ def test_crash_between_write_and_rename_leaves_the_old_file(tmp_path, monkeypatc
             raise OSError("simulated power loss before the rename")
         real_replace(src, dst)
 
-    monkeypatch.setattr(cio.os, "replace", crash_on_target)
+    monkeypatch.setattr(eio.os, "replace", crash_on_target)
     with pytest.raises(OSError, match="simulated power loss"):
         write_hand_eye(path, _result())
     assert path.read_text() == old
