@@ -70,7 +70,7 @@ inference:
     rotation_thresh_deg: 30.0
   top_k: 50
 train:
-  batch_size: 2
+  batch_size: 1              # more updates per CPU-second; the backbone batch norm still sees 2 x 4096 points
   epochs: 10                 # the shipped run stops earlier, on its time budget (see checkpoints/*.md)
   lr: 0.001
   lr_schedule: exp           # GSNet: lr x 0.95^epoch

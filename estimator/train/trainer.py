@@ -182,7 +182,8 @@ class Trainer:
         if self.steps_per_epoch == 0:
             raise ValueError(f"{len(self.dataset)} training frames cannot fill one batch of {train.batch_size} "
                              f"on {self.world} rank(s)")
-        self.val_frames = val_frames(self.dataset.reader, val_scenes, train.val_frames)
+        self.val_scenes = list(val_scenes)
+        self._val_frames: list[tuple[int, int]] | None = None  # listed at the first validation
         torch.manual_seed(train.seed)
         self.net = CrossViewGraspNet(config.model).to(self.device)
         self.model = TrainingModel(self.net, config)
@@ -322,15 +323,17 @@ class Trainer:
     # -- validation -----------------------------------------------------------------------
     def validate(self, epoch: int) -> dict[str, Any] | None:
         """Predict and score the held-out frames (rank 0); the AP record, or None without frames."""
-        if self.rank != 0 or not self.val_frames:
+        if self._val_frames is None:
+            self._val_frames = val_frames(self.dataset.reader, self.val_scenes, self.config.train.val_frames)
+        if self.rank != 0 or not self._val_frames:
             return None
         was_training = self.net.training
         estimator = GraspEstimator(self.net.eval(), self.config, self.device)
         dump = self.out / "val" / f"step_{self.step:07d}"
-        predict_frames(estimator, self.dataset.reader, self.val_frames, dump, "uniform", self.config.train.seed)
+        predict_frames(estimator, self.dataset.reader, self._val_frames, dump, "uniform", self.config.train.seed)
         results = []
-        for scene in sorted({s for s, _ in self.val_frames}):
-            anns = [a for s, a in self.val_frames if s == scene]
+        for scene in sorted({s for s, _ in self._val_frames}):
+            anns = [a for s, a in self._val_frames if s == scene]
             results += evaluate_scenes(dump, self.data, [scene], camera=self.dataset.camera, anns=anns)
         split = SplitResult(self.config.train.val_split, results)
         self.net.train(was_training)
