@@ -36,6 +36,7 @@ __all__ = [
     "ax_xb_residuals",
     "board_consistency",
     "check_pose_diversity",
+    "pair_residuals",
     "solve_hand_eye",
 ]
 
@@ -163,8 +164,11 @@ def check_pose_diversity(
         )
 
 
-def ax_xb_residuals(T_base_flange: ArrayLike, T_camera_board: ArrayLike, T_flange_camera: ArrayLike) -> Residuals:
-    """Residuals of ``A_ij X = X B_ij`` over all pairs i < j (module docstring)."""
+def pair_residuals(
+    T_base_flange: ArrayLike, T_camera_board: ArrayLike, T_flange_camera: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.intp], NDArray[np.intp]]:
+    """Per pair i < j (module docstring): rotation residual [deg] (P,), translation residual [mm] (P,),
+    and the pose indices i (P,) and j (P,)."""
     F = _stack(T_base_flange, "T_base_flange")
     C = _stack(T_camera_board, "T_camera_board")
     X = np.asarray(T_flange_camera, dtype=np.float64)
@@ -174,12 +178,18 @@ def ax_xb_residuals(T_base_flange: ArrayLike, T_camera_board: ArrayLike, T_flang
     E = invert(A @ X) @ (X @ B)
     rot = np.rad2deg(rotation_angle(E[:, :3, :3], np.eye(3)))
     trans = 1000.0 * np.linalg.norm(E[:, :3, 3], axis=1)
+    return rot, trans, i, j
+
+
+def ax_xb_residuals(T_base_flange: ArrayLike, T_camera_board: ArrayLike, T_flange_camera: ArrayLike) -> Residuals:
+    """Residuals of ``A_ij X = X B_ij`` over all pairs i < j (module docstring), as RMS and max."""
+    rot, trans, _, _ = pair_residuals(T_base_flange, T_camera_board, T_flange_camera)
     return Residuals(
         rotation_deg_rms=float(np.sqrt(np.mean(rot**2))),
         rotation_deg_max=float(rot.max()),
         translation_mm_rms=float(np.sqrt(np.mean(trans**2))),
         translation_mm_max=float(trans.max()),
-        pairs=len(i),
+        pairs=len(rot),
     )
 
 

@@ -6,8 +6,8 @@ Examples::
     clutter-removal --config configs/app/cr5_d435.yaml --confirm-real-robot --max-attempts 10
 
 Prints one line per cycle and a final summary; writes ``runs/<timestamp>/`` (events.jsonl,
-frames, candidates, summary.json, report.html).  Exit code 0 after DONE, 1 after SAFE_STOP,
-2 for a bad config or command line.
+frames, candidates, summary.json, report.html).  Exit code 0 after DONE, 1 after SAFE_STOP or when
+report.html could not be written, 2 for a bad config or command line.
 """
 
 from __future__ import annotations
@@ -92,7 +92,10 @@ def main(argv: list[str] | None = None) -> int:
     for stage, t in summary.stage_time_s.items():
         print(f"  time {stage:13s} {t:.2f} s")
     print(f"  total time         {summary.total_time_s:.2f} s")
-    print(f"  report             {Path(summary.run_dir) / 'report.html'}")
+    if session.report_path is None:
+        print(f"clutter-removal: the report could not be written: {session.report_error}", file=sys.stderr)
+        return max(summary.exit_code, EXIT_FAULT)
+    print(f"  report             {session.report_path}")
     return summary.exit_code
 
 

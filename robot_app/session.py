@@ -28,7 +28,11 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class Session:
-    """A connected set-up ready to run; use as a context manager."""
+    """A connected set-up ready to run; use as a context manager.
+
+    After ``close()``: ``report_path`` is the written ``report.html``, or None with ``report_error``
+    saying why it could not be written (no partial file is left).
+    """
 
     cfg: AppConfig
     model: RobotModel
@@ -36,6 +40,8 @@ class Session:
     runlog: RunLog
     app: ClutterRemoval
     _stack: contextlib.ExitStack
+    report_path: Path | None = None
+    report_error: str | None = None
 
     def __enter__(self) -> Session:
         return self
@@ -52,9 +58,11 @@ class Session:
         finally:
             self.runlog.close()
             try:
-                write_report(self.runlog.run_dir)
-            except Exception:  # noqa: BLE001 - a broken report must not hide the run's own outcome
-                log.exception("could not write report.html for %s", self.runlog.run_dir)
+                self.report_path = write_report(self.runlog.run_dir)
+            except Exception as exc:  # noqa: BLE001 - a broken report must not hide the run's own outcome
+                if not isinstance(exc, OSError):
+                    log.exception("could not write report.html for %s", self.runlog.run_dir)
+                self.report_error = f"{type(exc).__name__}: {exc}"
 
 
 def open_session(cfg: AppConfig, *, run_dir: Path | None = None, seed: int | None = None,

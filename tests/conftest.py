@@ -7,6 +7,9 @@ import random
 import numpy as np
 import pytest
 
+# The report tests' session fixtures (a mock run, a mock calibration), shared across test folders.
+pytest_plugins = ("tests.report_fixtures",)
+
 
 def pytest_collection_modifyitems(config, items):
     if "hardware" in (config.getoption("-m") or ""):
