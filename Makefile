@@ -18,11 +18,25 @@ $(STAMP): pyproject.toml
 		if [ "$$(id -u)" = 0 ]; then SUDO=; else SUDO=sudo; fi; \
 		$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libusb-1.0-0; \
 	fi
+	@if ! command -v chromium >/dev/null 2>&1; then \
+		echo "[setup] installing Debian package chromium (the reports' browser test, tests/test_report_browser.py)"; \
+		if [ "$$(id -u)" = 0 ]; then SUDO=; else SUDO=sudo; fi; \
+		$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium; \
+	fi
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	# CPU wheel of torch first, so nothing below can pull a CUDA build.
 	$(PY) -m pip install -q "torch==2.13.*"
 	$(PY) -m pip install -q -e ".[dev]"
+	# plotly.js's gl3d bundle, same version as the Python package's, for the HTML reports (0.7 MB a page
+	# instead of 2 MB; estimator/html_report.py falls back to the full bundle without it).
+	@ver=$$($(PY) -c "from plotly.offline import get_plotlyjs_version as v; print(v())") && \
+	dest=$(VENV)/share/crossgrasp && tmp=$$(mktemp -d) && \
+	if command -v npm >/dev/null 2>&1 && (cd $$tmp && npm pack -q "plotly.js-gl3d-dist-min@$$ver" >/dev/null) && \
+		tar -xzf $$tmp/*.tgz -C $$tmp && mkdir -p $$dest && cp $$tmp/package/plotly-gl3d.min.js $$dest/; then \
+		echo "[setup] plotly.js $$ver gl3d bundle in $$dest"; \
+	else echo "[setup] warning: no npm or no plotly.js-gl3d-dist-min@$$ver: reports embed plotly's full bundle"; fi; \
+	rm -rf $$tmp
 	@touch $(STAMP)
 
 lint: setup
