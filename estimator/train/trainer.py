@@ -50,7 +50,7 @@ from estimator.data.reader import GraspNetReader
 from estimator.evaluate import SplitResult, evaluate_scenes
 from estimator.inference import GraspEstimator
 from estimator.io import atomic_write, atomic_write_text
-from estimator.model.checkpoint import CheckpointError, save_checkpoint
+from estimator.model.checkpoint import CheckpointError, check_finite, save_checkpoint
 from estimator.model.config import EstimatorConfig
 from estimator.model.losses import GraspLabels, LossTerms, assign_seed_labels, compute_loss
 from estimator.model.network import CrossViewGraspNet
@@ -254,9 +254,7 @@ class Trainer:
         if self.rank != 0:
             return path
         state = self._state()
-        for name, tensor in state["model"].items():
-            if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
-                raise CheckpointError(f"{path}: weight {name} is not finite; the previous state is kept")
+        check_finite(state["model"], f"{path} (not written: the previous state is kept)")
 
         def write(f: Any) -> None:
             torch.save(state, f)
