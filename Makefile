@@ -10,8 +10,9 @@ PYTEST_ARGS ?=
 
 setup: $(STAMP)
 
-# Idempotent: the system package is installed only when missing, the venv only when
-# pyproject.toml changed since the last install.
+# Idempotent: the system packages (libusb-1.0-0; python3.X-venv when .venv must be created and
+# ensurepip is missing) are installed only when missing, the venv only when pyproject.toml changed
+# since the last install.
 $(STAMP): pyproject.toml
 	@if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
 		echo "[setup] installing Debian package libusb-1.0-0 (needed by open3d and pyrealsense2)"; \
@@ -22,6 +23,13 @@ $(STAMP): pyproject.toml
 		echo "[setup] installing Debian package chromium (the reports' browser test, tests/test_report_browser.py)"; \
 		if [ "$$(id -u)" = 0 ]; then SUDO=; else SUDO=sudo; fi; \
 		$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium; \
+	fi
+	@# Debian ships ensurepip, which `python3 -m venv` needs, in the package python3.X-venv.
+	@if [ ! -x $(PY) ] && ! $(PYTHON) -c 'import ensurepip' >/dev/null 2>&1; then \
+		pkg="python$$($(PYTHON) -c 'import sys; print("%d.%d" % sys.version_info[:2])')-venv"; \
+		echo "[setup] installing Debian package $$pkg ($(PYTHON) -m venv needs ensurepip)"; \
+		if [ "$$(id -u)" = 0 ]; then SUDO=; else SUDO=sudo; fi; \
+		$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq "$$pkg"; \
 	fi
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
