@@ -10,10 +10,10 @@ Outputs in ``out``: ``last.pt`` (the full training state: weights, optimizer, sc
 epoch, position in the epoch, RNG states; every ``checkpoint_every_steps``, at the end, on
 SIGTERM/SIGINT and when the time budget runs out), ``model.pt`` (weights + config + metadata,
 what ``estimator.load`` and the app read), ``metrics.jsonl`` (train and val records),
-``loss.png``, ``config.yaml`` and, with the optional ``tensorboard`` package, event files in
-``tb/``.  ``resume=True`` continues from ``last.pt`` exactly: the same batches in the same
-order with the same random draws, so on CPU the losses after a resume equal those of an
-uninterrupted run.
+``loss.png``, ``report.html`` (the curves, interactive), ``config.yaml`` and, with the optional
+``tensorboard`` package, event files in ``tb/``.  ``resume=True`` continues from ``last.pt``
+exactly: the same batches in the same order with the same random draws, so on CPU the losses
+after a resume equal those of an uninterrupted run.
 
 Distributed (``torchrun --nproc_per_node N``): DistributedDataParallel over gloo (CPU) or nccl
 (CUDA), each rank takes every N-th batch of the epoch's shuffled order (the sampler is seeded,
@@ -56,6 +56,7 @@ from estimator.model.losses import GraspLabels, LossTerms, assign_seed_labels, c
 from estimator.model.network import CrossViewGraspNet
 from estimator.train.data import PairBatch, PairDataset, collate_pairs
 from estimator.train.predict import predict_frames
+from estimator.training_report import write_training_report
 
 __all__ = ["TRAIN_STATE_FORMAT", "TrainingModel", "TrainResult", "Trainer", "needs_aux", "val_frames"]
 
@@ -320,7 +321,7 @@ class Trainer:
 
     # -- validation -----------------------------------------------------------------------
     def validate(self, epoch: int) -> dict[str, Any] | None:
-        """Predict and score the held-out frames (rank 0); the AP record, or None without frames."""
+        """Predict and score the held-out frames (rank 0); the AP record (percent), or None without frames."""
         if self._val_frames is None:
             self._val_frames = val_frames(self.dataset.reader, self.val_scenes, self.config.train.val_frames)
         if self.rank != 0 or not self._val_frames:
@@ -336,8 +337,8 @@ class Trainer:
         split = SplitResult(self.config.train.val_split, results)
         self.net.train(was_training)
         record = {"kind": "val", "step": self.step, "epoch": epoch, "wall_s": round(self.wall_s, 3),
-                  "split": split.name, "frames": len(results), "AP": split.ap, "AP0.8": split.ap_at(0.8),
-                  "AP0.4": split.ap_at(0.4)}
+                  "split": split.name, "frames": len(results), "AP": 100 * split.ap,
+                  "AP0.8": 100 * split.ap_at(0.8), "AP0.4": 100 * split.ap_at(0.4)}
         self._log(record)
         return record
 
@@ -441,6 +442,7 @@ class Trainer:
         summary = dataclasses.asdict(result) | {"weights_sha256_per_rank": hashes, "world_size": self.world}
         atomic_write_text(self.out / "summary.json", json.dumps(summary, indent=2))
         plot_losses(self.out / "metrics.jsonl", self.out / "loss.png")
+        write_training_report(self.out)
         if self._tb is not None:
             self._tb.close()
 
@@ -470,7 +472,7 @@ def plot_losses(metrics: Path, png: Path) -> Path | None:
     axes[0].legend(fontsize=7, ncol=2)
     axes[0].grid(alpha=0.3)
     for key in ("AP", "AP0.8", "AP0.4"):
-        axes[1].plot([r["step"] for r in val], [100 * r[key] for r in val], marker="o", label=key)
+        axes[1].plot([r["step"] for r in val], [r[key] for r in val], marker="o", label=key)
     axes[1].set_xlabel("step")
     axes[1].set_ylabel(f"validation AP [%] ({val[0]['split'] if val else 'none'})")
     axes[1].legend()

@@ -154,7 +154,8 @@ def test_validation_writes_dumps_and_logs_ap(tmp_path):
     records = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
     val = [r for r in records if r["kind"] == "val"]
     assert len(val) == 1 and val[0]["frames"] == 2 and val[0]["split"] == "test_novel"
-    assert 0.0 <= val[0]["AP"] <= 1.0
+    assert 0.0 <= val[0]["AP"] <= 100.0  # percent, as papers report
+    assert "AP per split" in (tmp_path / "report.html").read_text()
     dumps = sorted((tmp_path / "val" / "step_0000002").rglob("*.npy"))
     assert len(dumps) == 2 and np.load(dumps[0]).shape[1] == 17
 
