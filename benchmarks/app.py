@@ -40,12 +40,13 @@ def main() -> int:
     parser.add_argument("--config", default="configs/app/mock_demo.yaml")
     parser.add_argument("--seeds", default="0-9", help="e.g. 0-9 or 1,4,7")
     parser.add_argument("--checkpoint", type=Path, default=None, help="run this learned checkpoint instead")
+    parser.add_argument("--section", default=None,
+                        help="section of RESULTS.md (default: app, or app_<checkpoint name> with --checkpoint)")
     args = parser.parse_args()
     cfg = load_app_config(args.config)
-    section = "app"
+    section = args.section or ("app" if args.checkpoint is None else f"app_{args.checkpoint.stem}")
     if args.checkpoint is not None:
         cfg = dataclasses.replace(cfg, estimator=EstimatorSpec(type="learned", checkpoint=args.checkpoint.resolve()))
-        section = f"app_{args.checkpoint.stem}"
     rows, stages, cycles = [], {}, 0
     successes = objects = attempts = 0
     tmp = Path(tempfile.mkdtemp(prefix="crossgrasp-bench-"))
