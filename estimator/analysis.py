@@ -40,6 +40,7 @@ from scipy.spatial import cKDTree
 
 from estimator.config import check
 from estimator.gripper import GripperConfig
+from estimator.sdf import SignedDistanceField
 
 __all__ = [
     "BOX_CORRIDOR",
@@ -52,6 +53,7 @@ __all__ = [
     "AnalysisScene",
     "FingerContacts",
     "GraspAnalysis",
+    "SdfContacts",
     "analyze",
     "any_point_in_boxes",
     "close_fingers",
@@ -60,6 +62,9 @@ __all__ = [
     "graspnet_collision",
     "min_friction",
     "points_in_boxes",
+    "sdf_close_fingers",
+    "sdf_force_closure_mu",
+    "sdf_min_friction",
     "table_grid_points",
 ]
 
@@ -606,3 +611,223 @@ def table_grid_points(
             np.linspace(-0.5 * size_m[1], 0.5 * size_m[1], int(size_m[1] / grid_m)),
             np.linspace(-thickness_m, 0.0, int(thickness_m / grid_m))]
     return np.stack(np.meshgrid(*axes, indexing="xy"), axis=-1).reshape(-1, 3)
+
+
+# --------------------------------------------------------------------------- Dex-Net's SDF contacts (evaluation)
+
+_DEXNET_SAMPLES_PER_CELL = 2  # Grasp.samples_per_grid: line-of-action samples per cell of the full opening
+_DEXNET_NORMAL_RADIUS = 1.5  # Sdf3D.surface_normal: radius of the tangent-plane stencil [cells]
+_DEXNET_FLAT = 1e-10  # Sdf3D.find_zero_crossing_quadratic: |quadratic coefficient| below this -> no crossing
+_DEXNET_ROOT_MAX = 10.0  # ... roots searched in [0, 10] along the fitted line [cells]
+_DEXNET_CROSSING_EPS = 1.0  # ... a crossing further than 1 cell from the first sample is refused
+# The 27 stencil offsets in Dex-Net's loop order (x outer, z inner), the 26 non-zero ones scaled to the radius.
+_STENCIL = np.stack(np.meshgrid(*[np.array([-1.0, 0.0, 1.0])] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+_STENCIL = np.where(np.any(_STENCIL != 0, axis=1, keepdims=True),
+                    _STENCIL / np.maximum(np.linalg.norm(_STENCIL, axis=1, keepdims=True), 1e-300), 0.0)
+_STENCIL = _STENCIL * _DEXNET_NORMAL_RADIUS
+
+
+def _f32(x: NDArray) -> NDArray[np.float64]:
+    """Dex-Net casts every point to float32 before a grid transform (autolab PointCloud)."""
+    return np.asarray(x, dtype=np.float32).astype(np.float64)
+
+
+@dataclass(frozen=True, eq=False)
+class SdfContacts:
+    """Dex-Net's finger contacts on an object SDF (finger 0 closes along +axis, finger 1 along -axis).
+
+    Attributes:
+        points: (N, 2, 3) contact points in the object frame [m] (nan where not found).
+        normals: (N, 2, 3) unit surface normals from the SDF's tangent plane, oriented outward
+            (nan where not found).
+        found: (N, 2) the finger found a zero crossing whose point lies on the surface band.
+    """
+
+    points: NDArray[np.float64]
+    normals: NDArray[np.float64]
+    found: NDArray[np.bool_]
+
+
+def _zero_crossing(
+    x1: NDArray, x2: NDArray, x3: NDArray, y: NDArray, accept_flat: bool
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Dex-Net's quadratic zero crossing of the SDF through three samples on a line, vectorised.
+
+    ``x1, x2, x3`` (M, 3) grid points, ``y`` (M, 3) their values.  A parabola is fitted in the
+    distance t along the line from x1; the crossing is the last real root in [0, 10] in
+    ``np.roots`` order, else the vertex; it is refused (ok False) when the parabola is flat
+    (|a| < 1e-10; with ``accept_flat`` the line's root is taken instead) or |t| > 1.
+    """
+    m = len(x1)
+    points = np.full((m, 3), np.nan)
+    ok = np.zeros(m, dtype=bool)
+    if m == 0:
+        return points, ok
+    d2, d3 = x2 - x1, x3 - x1
+    norm = np.linalg.norm(d2, axis=1)
+    good = norm > 0
+    v = np.where(good[:, None], d2 / np.where(good, norm, 1.0)[:, None], 0.0)
+    k = np.argmax(v != 0, axis=1)
+    rows = np.arange(m)
+    vk = np.where(good, v[rows, k], 1.0)
+    t2, t3 = d2[rows, k] / vk, d3[rows, k] / vk
+    good &= (t2 != 0) & (t3 != 0) & (t2 != t3) & np.isfinite(t2) & np.isfinite(t3)
+    idx = np.flatnonzero(good)
+    X = np.zeros((len(idx), 3, 3))
+    X[:, 0] = (0.0, 0.0, 1.0)
+    X[:, 1] = np.stack([t2[idx] ** 2, t2[idx], np.ones(len(idx))], axis=1)
+    X[:, 2] = np.stack([t3[idx] ** 2, t3[idx], np.ones(len(idx))], axis=1)
+    w = np.linalg.solve(X, y[idx][..., None])[..., 0]
+    a, b, c = w[:, 0], w[:, 1], w[:, 2]
+    flat = np.abs(a) < _DEXNET_FLAT
+    safe_a = np.where(flat, 1.0, a)
+    companion = np.zeros((len(idx), 2, 2))
+    companion[:, 0, 0] = -b / safe_a
+    companion[:, 0, 1] = -c / safe_a
+    companion[:, 1, 0] = 1.0
+    roots = np.linalg.eigvals(companion)  # np.roots' order
+    real = np.imag(roots) == 0
+    re = np.real(roots)
+    qualifies = real & (re >= 0) & (re <= _DEXNET_ROOT_MAX)
+    t_zc = np.where(qualifies[:, 1], re[:, 1], np.where(qualifies[:, 0], re[:, 0], -b / (2 * safe_a)))
+    t_zc = np.where(c == 0, 0.0, t_zc)  # np.roots strips a trailing zero and appends the root 0 last
+    accepted = ~flat
+    if accept_flat:
+        line = flat & (b != 0)
+        t_zc = np.where(line, -c / np.where(b != 0, b, 1.0), t_zc)
+        accepted |= line
+    accepted &= (t_zc >= -_DEXNET_CROSSING_EPS) & (t_zc <= _DEXNET_CROSSING_EPS)
+    ok[idx] = accepted
+    points[idx] = x1[idx] + t_zc[:, None] * v[idx]
+    return points, ok
+
+
+def _sdf_normals(sdf: SignedDistanceField, coords: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Dex-Net's SDF surface normal at grid points (M, 3): the normal of the plane fitted (SVD) to
+    the on-surface points of a 27-point stencil of radius 1.5 cells, turned toward increasing
+    distance (its own sign test 0.01 cells along it); grid basis, unit length."""
+    m = len(coords)
+    if m == 0:
+        return np.zeros((0, 3))
+    pts = coords[:, None, :] + _STENCIL[None]  # (M, 27, 3)
+    values = sdf.interpolate(pts)
+    keep = np.abs(values) < sdf.surface_threshold
+    order = np.argsort(np.where(keep, values, np.inf), axis=1, kind="stable")
+    pts = np.take_along_axis(pts, order[..., None], axis=1)
+    keep = np.take_along_axis(keep, order, axis=1)
+    mean = (pts * keep[..., None]).sum(axis=1) / np.maximum(keep.sum(axis=1), 1)[:, None]
+    A = (pts - mean[:, None, :]) * keep[..., None]
+    U, _, _ = np.linalg.svd(np.swapaxes(A, 1, 2))
+    n = U[:, :, 2]
+    flip = sdf.interpolate(coords + 0.01 * n) < sdf.interpolate(coords)
+    return np.where(flip[:, None], -n, n)
+
+
+def sdf_close_fingers(
+    sdf: SignedDistanceField, center: ArrayLike, axis: ArrayLike, width: ArrayLike, *,
+    accept_flat_crossings: bool = False,
+) -> SdfContacts:
+    """Dex-Net's ``close_fingers`` (no approach check) on ``sdf``, vectorised over N grasps.
+
+    Each jaw starts at center -+ width/2 axis and marches to the centre in int(width / dx) (>= 3)
+    evenly spaced samples; its contact is the zero crossing (:func:`_zero_crossing`) at the first
+    sample on the surface band (|value| < dx sqrt(2)/2) whose crossing is accepted and, except at
+    the last sample, whose next sample is not closer to the surface; the contact must lie on the
+    band again, where its normal is taken.  Points are in the SDF's (object) frame [m].
+
+    Args:
+        center: (N, 3) the fingertips' mid point [m].
+        axis: (N, 3) closing direction (normalised here).
+        width: (N,) opening [m], > 0.
+        accept_flat_crossings: departure from Dex-Net (off by default): take the linear root where
+            the SDF is linear along the jaw (a flat face, most of all one aligned with the grid),
+            which Dex-Net refuses.
+    """
+    c = np.asarray(center, dtype=np.float64).reshape(-1, 3)
+    ax = np.asarray(axis, dtype=np.float64).reshape(-1, 3)
+    ax = ax / np.linalg.norm(ax, axis=1, keepdims=True)
+    w = np.broadcast_to(np.asarray(width, dtype=np.float64), (len(c),))
+    n = len(c)
+    count = np.maximum(np.floor(_DEXNET_SAMPLES_PER_CELL * (w * (1.0 / sdf.resolution)) / 2).astype(np.int64), 3)
+    s = int(count.max()) if n else 3
+    k = np.arange(s)
+    half = w / 2.0
+    step = half / (count - 1)
+    along = np.where(k[None, :] == (count - 1)[:, None], half[:, None], k[None, :] * step[:, None])  # (N, S)
+    valid = k[None, :] < count[:, None]
+    side = np.array([1.0, -1.0])  # finger 0 from c - w/2 ax along +ax; finger 1 from c + w/2 ax along -ax
+    start = c[:, None, :] - (side[None, :, None] * half[:, None, None]) * ax[:, None, :]  # (N, 2, 3)
+    direction = side[None, :, None] * ax[:, None, :]
+    line = start[:, :, None, :] + along[:, None, :, None] * direction[:, :, None, :]  # (N, 2, S, 3)
+    grid = sdf.to_grid(_f32(line.reshape(-1, 3))).reshape(n, 2, s, 3)
+    values = np.where(valid[:, None, :], sdf.interpolate(np.where(valid[:, None, :, None], grid, 0.0)), np.inf)
+    on = np.abs(values) < sdf.surface_threshold
+    g, f, i = np.nonzero(on)
+    last = count[g] - 1
+    first = np.where(i == 0, 0, np.where(i == last, last - 2, i - 1))
+    trio = first[:, None] + np.arange(3)[None, :]
+    xs = grid[g[:, None], f[:, None], trio]  # (M, 3, 3)
+    ys = values[g[:, None], f[:, None], trio]
+    zc, ok = _zero_crossing(xs[:, 0], xs[:, 1], xs[:, 2], ys, accept_flat_crossings)
+    after = np.where(i == last, i, i + 1)
+    ok &= (i == last) | ~(np.abs(values[g, f, after]) < np.abs(values[g, f, i]))
+    # the first accepted sample of each finger ends its search
+    hit = np.full((n, 2), s, dtype=np.int64)
+    np.minimum.at(hit, (g[ok], f[ok]), i[ok])
+    chosen = ok & (i == hit[g, f])
+    points = np.full((n, 2, 3), np.nan)
+    normals = np.full((n, 2, 3), np.nan)
+    found = np.zeros((n, 2), dtype=bool)
+    if chosen.any():
+        gc, fc = g[chosen], f[chosen]
+        world = sdf.resolution * _f32(zc[chosen]) + sdf.origin
+        as_grid = sdf.to_grid(_f32(world))
+        on_band = np.abs(sdf.interpolate(as_grid)) < sdf.surface_threshold
+        nrm = _sdf_normals(sdf, as_grid)
+        inward = grid[gc, fc, count[gc] - 1] - grid[gc, fc, 0]
+        inward = _f32(inward / np.linalg.norm(inward, axis=1, keepdims=True))
+        nrm = np.where((np.einsum("mi,mi->m", inward, nrm) > 0)[:, None], -nrm, nrm)
+        points[gc, fc] = world
+        normals[gc, fc] = _f32(nrm)
+        found[gc, fc] = on_band
+        points[~found] = np.nan
+        normals[~found] = np.nan
+    return SdfContacts(points, normals, found)
+
+
+def sdf_force_closure_mu(contacts: SdfContacts, frictions: Sequence[float]) -> NDArray[np.float64]:
+    """(N,) smallest of ``frictions`` with Dex-Net's two-contact force closure, -1 if none.
+
+    Dex-Net's ``force_closure`` (antipodality with unsigned normals): at each contact the angle
+    between the normal's line and the line to the other contact must be at most atan(mu); both
+    contacts must be found and distinct.  An angle that is NaN (a cosine rounded above 1) fails
+    no test, as in Dex-Net.
+    """
+    grid = np.sort(np.asarray(frictions, dtype=np.float64))
+    p1, p2 = contacts.points[:, 0], contacts.points[:, 1]
+    ok = contacts.found.all(axis=1) & ~np.all(p1 == p2, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        angles = []
+        for normal, here, other in ((-contacts.normals[:, 0], p1, p2), (-contacts.normals[:, 1], p2, p1)):
+            diff = other - here
+            proj = np.abs(np.einsum("ni,ni->n", normal, diff)) / np.linalg.norm(normal, axis=1)
+            angles.append(np.arccos(proj / np.linalg.norm(diff, axis=1)))
+        fails = (angles[0][:, None] > np.arctan(grid)[None, :]) | (angles[1][:, None] > np.arctan(grid)[None, :])
+    holds = ok[:, None] & ~fails  # (N, F), monotone in mu
+    first = np.argmax(holds, axis=1)
+    return np.where(holds.any(axis=1), grid[first], -1.0)
+
+
+def sdf_min_friction(
+    sdf: SignedDistanceField, R: ArrayLike, t: ArrayLike, width: ArrayLike, depth: ArrayLike,
+    frictions: Sequence[float], *, accept_flat_crossings: bool = False,
+) -> NDArray[np.float64]:
+    """graspnetAPI's force-closure verdict of N grasps in the SDF's (object) frame -> (N,) mu or -1.
+
+    Dex-Net's grasp: contact centre t + R [depth, 0, 0], closing axis R[:, 1], opening ``width``
+    (:func:`sdf_close_fingers`, :func:`sdf_force_closure_mu`).
+    """
+    R, t, w, d = _grasp_arrays(R, t, width, depth)
+    contacts = sdf_close_fingers(sdf, t + R[:, :, 0] * d[:, None], R[:, :, 1], w,
+                                 accept_flat_crossings=accept_flat_crossings)
+    return sdf_force_closure_mu(contacts, frictions)

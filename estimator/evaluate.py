@@ -7,10 +7,18 @@ the camera frame; no distance limit), keep the 10 best per object and then those
 the 50th best, check collisions against the posed model points plus a table grid (1 m x 1 m x
 0.05 m below the table surface, 0.008 m grid) cropped to each object's box +- 0.05 m, reject
 empty grasps (< 10 points between the fingers), and give each remaining grasp the smallest mu in
-[0.2, 0.4, ..., 1.2] with force closure (contact search from t + R [depth, 0, 0] along R[:, 1] on
-the object mesh ``models/XXX/textured.obj``; the shared analysis).  Precision@k for k = 1..50
-and each mu counts grasps with 0 < mu_i <= mu among the k best, divided by k.  AP = mean over
-frames, k and mu; AP0.8 and AP0.4 take the mu = 0.8 and mu = 0.4 columns.
+[0.2, 0.4, ..., 1.2] with force closure.  Precision@k for k = 1..50 and each mu counts grasps with
+0 < mu_i <= mu among the k best, divided by k.  AP = mean over frames, k and mu; AP0.8 and AP0.4
+take the mu = 0.8 and mu = 0.4 columns.
+
+Force closure (``EvalConfig.contact_model``): ``"sdf"`` (default) is graspnetAPI's Dex-Net verdict,
+vectorised: the jaws close from t + R [depth, 0, 0] -+ width/2 R[:, 1] on the object's SDF
+``models/XXX/textured.sdf`` (SDFGen's grid), contacts at the quadratic zero crossings, normals from
+the SDF's tangent planes, the antipodal friction-cone test (``estimator.analysis.sdf_min_friction``).
+``EvalConfig.accept_flat_crossings`` (off by default) departs from it where the SDF is linear along a
+jaw (flat faces, above all grid-aligned ones), which Dex-Net refuses as "no crossing".  ``"mesh"``
+departs further: contacts and exact triangle normals by ray casting on ``models/XXX/textured.obj``
+(the shared analysis the grasp labels come from), for datasets without ``textured.sdf``.
 
 Outputs (``--out``): ``results.json`` (fractions in [0, 1]), ``results.md`` (percent, as papers
 report), ``ap_vs_mu.png`` and ``frames.csv`` (one row per frame, to find weak views).
@@ -25,6 +33,7 @@ import argparse
 import csv
 import json
 import sys
+from collections import OrderedDict
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -34,13 +43,21 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from estimator.analysis import AnalysisConfig, AnalysisScene, graspnet_collision, min_friction, table_grid_points
+from estimator.analysis import (
+    AnalysisConfig,
+    AnalysisScene,
+    graspnet_collision,
+    min_friction,
+    sdf_min_friction,
+    table_grid_points,
+)
 from estimator.config import ConfigError, check, load_yaml
 from estimator.data.layout import GRASPNET_SPLITS, split_scenes
 from estimator.data.reader import DatasetFileError, GraspNetReader
 from estimator.geometry import invert, transform_points
 from estimator.grasp import GRASPNET_ROW, GraspSet
 from estimator.gripper import GripperConfig, load_gripper
+from estimator.sdf import SignedDistanceField, read_sdf
 
 __all__ = [
     "GRASPNET_ANALYSIS",
@@ -78,8 +95,12 @@ class EvalConfig:
     empty_min_points: int = 10
     table_size_m: tuple[float, float, float] = (1.0, 1.0, 0.05)
     table_grid_m: float = 0.008
+    contact_model: str = "sdf"
+    accept_flat_crossings: bool = False
 
     def __post_init__(self) -> None:
+        check(self.contact_model in ("sdf", "mesh"), "contact_model",
+              f"must be 'sdf' (graspnetAPI) or 'mesh', got {self.contact_model!r}")
         check(self.max_width_m > 0, "max_width_m", f"must be > 0, got {self.max_width_m}")
         check(self.top_k > 0 and self.top_k_per_object > 0, "top_k", "top_k and top_k_per_object must be > 0")
         check(len(self.frictions) > 0 and all(f > 0 for f in self.frictions), "frictions", "must be positive")
@@ -93,6 +114,7 @@ class FrameResult:
         accuracy: (top_k, F) precision@k for each friction coefficient.
         mu: (n_evaluated,) smallest mu with force closure of each evaluated grasp, sorted by
             predicted score (-1 = collision, empty or no closure).
+        grasps: (n_evaluated, 17) the evaluated grasps (width clipped), in the order of ``mu``.
     """
 
     scene: int
@@ -103,6 +125,7 @@ class FrameResult:
     n_nms: int
     n_collision: int
     n_empty: int
+    grasps: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, GRASPNET_ROW)), repr=False)
 
     @property
     def n_evaluated(self) -> int:
@@ -157,7 +180,7 @@ def dump_path(dump_dir: Path, scene: int, camera: str, ann: int) -> Path:
 
 
 class ModelBank:
-    """Per-object evaluation models, loaded once: voxel-downsampled points and the mesh scene."""
+    """Per-object evaluation models, loaded once: voxel-downsampled points, the SDF, the mesh scene."""
 
     def __init__(self, reader: GraspNetReader, voxel_m: float) -> None:
         self.reader = reader
@@ -165,6 +188,7 @@ class ModelBank:
         self.gripper: GripperConfig = load_gripper(str(GRASPNET_GRIPPER_PATH))
         self._points: dict[int, NDArray[np.float64]] = {}
         self._meshes: dict[int, AnalysisScene] = {}
+        self._sdfs: dict[int, SignedDistanceField] = {}
 
     def points(self, obj: int) -> NDArray[np.float64]:
         if obj not in self._points:
@@ -179,6 +203,35 @@ class ModelBank:
         if obj not in self._meshes:
             self._meshes[obj] = AnalysisScene.single(self.reader.model_mesh(obj), obj)
         return self._meshes[obj]
+
+    def sdf(self, obj: int) -> SignedDistanceField:
+        """The object's SDF ``models/XXX/textured.sdf`` (object frame), parsed once per process."""
+        if obj not in self._sdfs:
+            self._sdfs[obj] = _load_sdf(self.reader.layout.path("model_sdf", obj=obj))
+        return self._sdfs[obj]
+
+
+_SDF_CACHE: OrderedDict[tuple[str, int, int], SignedDistanceField] = OrderedDict()
+_SDF_CACHE_SIZE = 32  # 100^3 float64 fields: 8 MB each
+
+
+def _load_sdf(path: Path) -> SignedDistanceField:
+    """Parse an SDF file, or reuse the parse of the same file (path, mtime, size) in this process."""
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise DatasetFileError(path, "missing SDF (SDFGen text; grasp-datagen writes it, "
+                                     "or evaluate with contact_model='mesh')") from None
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _SDF_CACHE:
+        try:
+            _SDF_CACHE[key] = read_sdf(path)
+        except (OSError, ValueError) as exc:
+            raise DatasetFileError(path, f"unreadable SDF: {exc}") from exc
+        while len(_SDF_CACHE) > _SDF_CACHE_SIZE:
+            _SDF_CACHE.popitem(last=False)
+    _SDF_CACHE.move_to_end(key)
+    return _SDF_CACHE[key]
 
 
 def _top_grasps(g: GraspSet, owner: NDArray[np.int64], n_obj: int, cfg: EvalConfig) -> list[GraspSet]:
@@ -219,7 +272,7 @@ def evaluate_frame(
     table = transform_points(invert(T_table_camera), table_grid_points(cfg.table_size_m[:2], cfg.table_size_m[2],
                                                                         cfg.table_grid_m))
     collision_points = np.concatenate([scene_points, table])
-    scores, mus = [], []
+    scores, mus, rows = [], [], []
     n_collision = n_empty = 0
     for i, sel in enumerate(selected):
         if len(sel) == 0:
@@ -243,26 +296,30 @@ def evaluate_frame(
             mu[ok] = _friction_on_grid(models, int(object_ids[i]), poses[i], sel[np.nonzero(ok)[0]], cfg)
         scores.append(sel.score)
         mus.append(mu)
+        rows.append(sel.to_array())
     score = np.concatenate(scores) if scores else np.zeros(0)
-    mu = np.concatenate(mus) if mus else np.zeros(0)
-    mu = mu[np.argsort(-score, kind="stable")]
+    order = np.argsort(-score, kind="stable")
+    mu = (np.concatenate(mus) if mus else np.zeros(0))[order]
+    evaluated = (np.concatenate(rows) if rows else np.zeros((0, GRASPNET_ROW)))[order]
     return FrameResult(scene, ann, frame_precision(mu, cfg.top_k, cfg.frictions), mu, n_dump, len(g),
-                       n_collision, n_empty)
+                       n_collision, n_empty, evaluated)
 
 
 def _friction_on_grid(
     models: ModelBank, obj: int, T_camera_object: NDArray, g: GraspSet, cfg: EvalConfig
 ) -> NDArray[np.float64]:
-    """Smallest mu of ``cfg.frictions`` with force closure, -1 if none.
+    """Smallest mu of ``cfg.frictions`` with force closure, -1 if none (module docstring).
 
-    As graspnetAPI, the contacts are searched on the object mesh from the finger-tip centre
-    t + R [depth, 0, 0] along the closing axis R[:, 1] (object frame).  The shared analysis gives
-    the smallest mu on its 0.1 grid; closure is monotone in mu, so the answer on the evaluation
-    grid is the smallest grid value >= that mu.
+    The grasps go to the object frame first.  With the mesh model the shared analysis gives the
+    smallest mu on its 0.1 grid; closure is monotone in mu, so the answer on the evaluation grid is
+    the smallest grid value >= that mu.
     """
     T_obj_cam = invert(T_camera_object)
     R_obj = np.einsum("ij,njk->nik", T_obj_cam[:3, :3], g.rotation)
     t_obj = transform_points(T_obj_cam, g.translation)
+    if cfg.contact_model == "sdf":
+        return sdf_min_friction(models.sdf(obj), R_obj, t_obj, g.width, g.depth, cfg.frictions,
+                                accept_flat_crossings=cfg.accept_flat_crossings)
     mu = min_friction(models.mesh(obj), R_obj, t_obj, g.width, g.depth, models.gripper, GRASPNET_ANALYSIS)
     grid = np.asarray(cfg.frictions)
     idx = np.searchsorted(grid, mu - 1e-9, side="left")

@@ -79,6 +79,7 @@ LAYOUT: dict[str, LayoutEntry] = {
         LayoutEntry("cam0_wrt_table", _CAM + "/cam0_wrt_table.npy"),
         LayoutEntry("model_points", "models/{obj:03d}/nontextured.ply"),
         LayoutEntry("model_mesh", "models/{obj:03d}/textured.obj"),
+        LayoutEntry("model_sdf", "models/{obj:03d}/textured.sdf"),
         LayoutEntry("grasp_label", "grasp_label/{obj:03d}_labels.npz"),
         LayoutEntry("collision_label", "collision_label/scene_{scene:04d}/collision_labels.npz"),
         LayoutEntry("graspness", "graspness/scene_{scene:04d}/{camera}/{ann:04d}.npy", origin="gsnet"),

@@ -7,8 +7,9 @@ What is written (paths: :mod:`estimator.data.layout`):
   T_camera_object, ``cls_indexes`` (1, N), ``intrinsic_matrix``, ``factor_depth``),
   ``annotations/NNNN.xml`` (graspnetAPI's format); ``camK.npy``, ``camera_poses.npy``
   (T_cam0_cami) and ``cam0_wrt_table.npy`` (T_table_cam0);
-* per object: ``models/XXX/nontextured.ply`` (dense surface points, what the evaluator poses),
-  ``models/XXX/textured.obj`` (the mesh, for force closure) and ``grasp_label/XXX_labels.npz``;
+* per object: GraspNet's model files (:mod:`estimator.data.models`: ``nontextured.ply``, a dense
+  mesh whose vertices the evaluator poses, ``textured.obj`` and its SDF ``textured.sdf``, for force
+  closure) and ``grasp_label/XXX_labels.npz``;
 * per scene: ``collision_label/scene_XXXX/collision_labels.npz``; per frame: GSNet graspness.
 
 Grasp labels (per object, object frame): ``points`` (Np, 3) are farthest-point samples of the
@@ -74,6 +75,7 @@ from estimator.analysis import AnalysisScene, analyze, close_fingers, force_clos
 from estimator.config import ConfigError, check, load_config
 from estimator.data.graspness import point_graspness, scene_graspness
 from estimator.data.layout import GraspNetLayout, split_scenes
+from estimator.data.models import write_model_files
 from estimator.data.reader import DatasetFileError, GraspNetReader, WorkspaceConfig
 from estimator.evaluate import GRASPNET_ANALYSIS, GRASPNET_GRIPPER_PATH
 from estimator.geometry import generate_views, invert, transform_points, viewpoint_to_rotation
@@ -177,7 +179,7 @@ class LabelConfig:
         grasp_points: Np, farthest-point samples of the surface per object.
         view_stride: compute views 0, s, 2s, ... of the 300 (1 = all); the rest are invalid.
         width_margin_m: clearance added on each side of the contacts [m].
-        model_points: points written to ``nontextured.ply`` per object (uniform on the surface).
+        model_points: vertices (at least about) of the dense mesh ``nontextured.ply`` per object.
         chunk_grasps: grasps per analysis call (memory bound).
     """
 
@@ -268,14 +270,6 @@ def annotation_xml(object_ids: Sequence[int], T_camera_objects: NDArray) -> str:
         ET.SubElement(entry, "ori_in_world").text = f"{w:.4f} {x:.4f} {y:.4f} {z:.4f}"
     ET.indent(top, space="    ")
     return ET.tostring(top, encoding="unicode") + "\n"
-
-
-def _ply_points(points: NDArray) -> bytes:
-    """A binary little-endian PLY with float32 x, y, z vertices (what graspnetAPI reads as points)."""
-    p = np.ascontiguousarray(points, dtype="<f4")
-    header = ("ply\nformat binary_little_endian 1.0\n"
-              f"element vertex {len(p)}\nproperty float x\nproperty float y\nproperty float z\nend_header\n")
-    return header.encode() + p.tobytes()
 
 
 # --- dataset configuration -----------------------------------------------------------------
@@ -501,14 +495,7 @@ def _object_job(args: tuple[Path, DatagenConfig, int]) -> int:
     out, cfg, obj = args
     layout = GraspNetLayout(out)
     mesh = _library(cfg.mesh_faces).get(obj).simplified
-    rng = cfg.rng(obj, 0xB0B)
-    points_path = layout.path("model_points", obj=obj)
-    if not points_path.exists():
-        pts, _ = trimesh.sample.sample_surface(mesh, cfg.labels.model_points, seed=rng)
-        atomic_write(points_path, _ply_points(pts))
-    mesh_path = layout.path("model_mesh", obj=obj)
-    if not mesh_path.exists():
-        _write_text(mesh_path, trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_texture=False))
+    write_model_files(layout, obj, mesh, cfg.labels.model_points)
     label_path = layout.path("grasp_label", obj=obj)
     if not label_path.exists():
         label = compute_object_label(mesh, obj, cfg.labels, _gripper(), cfg.collision_point_spacing_m,

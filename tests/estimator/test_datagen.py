@@ -73,10 +73,11 @@ def test_mini_writes_only_graspnet_layout_files():
     root = mini_root()
     files = [p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()]
     unknown = [f for f in files if GraspNetLayout.match(f) is None]
-    assert not unknown
+    assert sorted(unknown) == ["manifest.yaml", "splits.yaml"]  # the generator's own two files at the root
     keys = {GraspNetLayout.match(f) for f in files}
     assert keys == {"object_id_list", "rgb", "depth", "label", "meta", "annotation", "camK", "camera_poses",
-                    "cam0_wrt_table", "model_points", "model_mesh", "grasp_label", "collision_label", "graspness"}
+                    "cam0_wrt_table", "model_points", "model_mesh", "model_sdf", "grasp_label", "collision_label",
+                    "graspness"}
     layout = GraspNetLayout(root)
     assert layout.scene_ids() == [0, 1]
     assert all(layout.ann_ids(s) == [0, 1, 2, 3] for s in (0, 1))

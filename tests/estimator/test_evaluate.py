@@ -2,13 +2,15 @@
 
 import csv
 import json
+import shutil
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from estimator.config import ConfigError
 from estimator.data.reader import DatasetFileError, GraspNetReader
-from estimator.evaluate import FrameResult, SplitResult, dump_path, evaluate_scenes, frame_precision, main
+from estimator.evaluate import EvalConfig, FrameResult, SplitResult, dump_path, evaluate_scenes, frame_precision, main
 from estimator.geometry import generate_views, transform_points, viewpoint_to_rotation
 from estimator.grasp import GraspSet
 from tests.estimator.mini_data import mini_root
@@ -114,3 +116,26 @@ def test_cli_writes_json_markdown_plot_and_per_frame_csv(tmp_path):
 def test_missing_dump_file_is_named(tmp_path):
     with pytest.raises(DatasetFileError, match=r"scene_0000/realsense/0000\.npy: missing dump"):
         evaluate_scenes(tmp_path, mini_root(), [0])
+
+
+def test_force_closure_models_sdf_by_default_and_mesh_on_request(tmp_path):
+    _write_dump(tmp_path / "gt", _ground_truth)
+    sdf = evaluate_scenes(tmp_path / "gt", mini_root(), [1])
+    mesh = evaluate_scenes(tmp_path / "gt", mini_root(), [1], cfg=EvalConfig(contact_model="mesh"))
+    assert [f.n_evaluated for f in sdf] == [f.n_evaluated for f in mesh]  # the stages before closure are shared
+    assert all(np.array_equal(a.grasps, b.grasps) for a, b in zip(sdf, mesh))
+    assert SplitResult("sdf", sdf).ap > 0.5 and SplitResult("mesh", mesh).ap > 0.5
+    assert any(not np.array_equal(a.mu, b.mu) for a, b in zip(sdf, mesh))  # different contact models
+    with pytest.raises(ConfigError, match="contact_model"):
+        EvalConfig(contact_model="ray")
+
+
+def test_missing_sdf_is_named(tmp_path):
+    root = tmp_path / "mini"
+    shutil.copytree(mini_root(), root)
+    _write_dump(tmp_path / "gt", _ground_truth)
+    reader = GraspNetReader(root)
+    for obj in reader.object_ids(0):
+        reader.layout.path("model_sdf", obj=int(obj)).unlink()
+    with pytest.raises(DatasetFileError, match=r"textured\.sdf: missing SDF"):
+        evaluate_scenes(tmp_path / "gt", root, [0])
