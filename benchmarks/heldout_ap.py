@@ -24,7 +24,7 @@ from _results import write_section  # noqa: E402
 
 from estimator.data.layout import split_scenes  # noqa: E402
 from estimator.data.reader import GraspNetReader  # noqa: E402
-from estimator.evaluate import SplitResult, _load_splits, evaluate_scenes  # noqa: E402
+from estimator.evaluate import EvalConfig, SplitResult, _load_splits, evaluate_scenes  # noqa: E402
 from estimator.inference import load  # noqa: E402
 from estimator.train.predict import predict_frames  # noqa: E402
 
@@ -37,6 +37,8 @@ def main() -> int:
     parser.add_argument("--split", nargs="+", default=["test_seen", "test_novel"])
     parser.add_argument("--anns", nargs="+", type=int, default=[0, 8, 16, 24], help="views of each scene")
     parser.add_argument("--seed", type=int, default=0, help="seed of the aux-view draw")
+    parser.add_argument("--contact-model", choices=["sdf", "mesh"], default="sdf",
+                        help="force-closure contacts: sdf (graspnetAPI's, needs the models' textured.sdf) or mesh")
     args = parser.parse_args()
     splits = _load_splits(args.splits)
     reader = GraspNetReader(args.data)
@@ -50,7 +52,8 @@ def main() -> int:
                 frames = [(s, a) for s in scenes for a in args.anns]
                 dump = Path(tmp) / ckpt.stem / split
                 timing = predict_frames(estimator, reader, frames, dump, "uniform", args.seed, progress=True)
-                results = evaluate_scenes(dump, args.data, scenes, anns=args.anns)
+                results = evaluate_scenes(dump, args.data, scenes, anns=args.anns,
+                                          cfg=EvalConfig(contact_model=args.contact_model))
                 r = SplitResult(split, results)
                 per_frame = sum(t["seconds"] for t in timing) / len(timing)
                 rows.append(f"| `{ckpt.name}` | {split} | {len(results)} | {100 * r.ap:.2f} | "
@@ -58,7 +61,8 @@ def main() -> int:
                 print(rows[-1], flush=True)
     lines = [
         f"- data: `{args.data}`, views {args.anns} of every scene of each split, aux view uniform among the "
-        f"scene's other views (seed {args.seed}); {time.perf_counter() - t0:.0f} s wall",
+        f"scene's other views (seed {args.seed}); force-closure contacts: {args.contact_model}; "
+        f"{time.perf_counter() - t0:.0f} s wall",
         "",
         "| checkpoint | split | frames | AP | AP0.8 | AP0.4 | predict [s/frame] |",
         "|---|---|---|---|---|---|---|",
