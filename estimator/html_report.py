@@ -275,10 +275,12 @@ class Page:
     def add_figure(self, figure, *, height_px: int = 420, label: str = "") -> None:
         """Append a plotly ``go.Figure`` (rendered in the browser when scrolled into view).
 
-        Its template is dropped (plotly.js defaults, and a few kB less per figure); ``label`` becomes
-        the div's ``aria-label``.
+        Its template is dropped (plotly.js defaults, and a few kB less per figure), margins are set
+        unless the figure sets its own; ``label`` becomes the div's ``aria-label``.
         """
-        figure.update_layout(template=None, height=height_px, margin={"l": 50, "r": 20, "t": 40, "b": 45})
+        figure.update_layout(template=None, height=height_px)
+        if not figure.layout.margin.to_plotly_json():
+            figure.update_layout(margin={"l": 50, "r": 20, "t": 40, "b": 45})
         spec = json.loads(figure.to_json())
         spec["config"] = {"displaylogo": False, "responsive": True}
         spec_id = f"figure-spec-{self._figures}"

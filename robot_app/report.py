@@ -419,9 +419,10 @@ def _cycle_html(page: Page, run_dir: Path, f: CycleFacts, box: WorkspaceBox | No
     page.add("<h3>3D view (base frame, mm): drag to orbit, scroll to zoom</h3>")
     page.add_figure(_view_3d(ref, aux, grasps, pick, box, f.cycle), height_px=520,
                     label=f"cycle {f.cycle} 3D view")
-    page.add("<p style='font-size:.85em;color:#555'>Blue: reference cloud, orange: auxiliary cloud (both cropped "
-             f"to the workspace and decimated to at most {VIEW_MAX_POINTS} points each); wireframes: the best "
-             f"{VIEW_MAX_GRASPS} candidates coloured by score; green: the chosen grasp.</p></section>")
+    cropped = "cropped to the workspace" if box is not None else "uncropped: the log names no crop box"
+    page.add(f"<p style='font-size:.85em;color:#555'>Blue: reference cloud, orange: auxiliary cloud (both {cropped}, "
+             f"decimated to at most {VIEW_MAX_POINTS} points each); wireframes: the best {VIEW_MAX_GRASPS} "
+             "candidates coloured by score; green: the chosen grasp.</p></section>")
 
 
 def _crop_box(events: list[dict]) -> WorkspaceBox | None:
