@@ -8,15 +8,26 @@ Roles and ports (``fake.ports``): ``dashboard`` (29999: one client; V4 also take
 commands), ``motion`` (V3 only, 30003), ``feedback`` (30004: a packet every 8 ms).
 
 Simulated: joints (ServoJ moves linearly to its target over ``t``; MovJ/JointMovJ are queued
-and move at ``joint_speed_deg_s`` x SpeedFactor, all joints arriving together; V4 command ids
-and CurrentCommandId; mode 7 while moving, 5 when idle), enable/disable, tool DO/DI, the tool
-RS-485 Modbus master and a DH AG-95 behind it (:class:`FakeAG95`), and faults.  Only the
-commands the driver uses are known; anything else is an unknown command (-10000).
+and move at ``joint_speed_deg_s`` x SpeedFactor, all joints arriving together, and keep running
+when the client drops; V4 command ids and CurrentCommandId; mode 7 while moving, 5 when idle),
+enable/disable, its own forward kinematics (:class:`FakeKinematics`, DH parameters written from
+the CR5 geometry, independent of ``robot_app.kinematics``) behind ``GetPose``, ``PositiveKin`` /
+``PositiveSolution`` and the feedback's ToolVectorActual, ``GetErrorID`` alarm ids, tool DO/DI,
+the tool RS-485 (mode and power must be set) with its Modbus master and a DH AG-95 behind it
+(:class:`FakeAG95`), and faults.  Only the commands the driver uses are known; anything else is
+an unknown command (-10000).
 
 Checks: syntax (``Name(...)``), unknown command (-10000), parameter count (-20000), type
-(-3000X), range (-4000X: joints, ServoJ t/aheadtime/gain, SpeedFactor, ...), unknown optional
-parameter (-5000X), the port a command belongs to, and state (motion while disabled -1,
-alarm/collision -2, e-stop -3, power off -4).
+(-3000X, including string parameters without their double quotes), range (-4000X: joints,
+ServoJ t/aheadtime/gain, SpeedFactor, ...), unknown optional parameter (-5000X), the port a
+command belongs to, and state (motion while disabled -1, alarm/collision -2, e-stop -3, power
+off -4; queries such as RobotMode/GetErrorID/GetPose answer in every state, and a latched e-stop
+answers ``Stop()`` with 0, as a real controller may).
+
+Link behaviour: the dashboard (and the V3 motion port) serve one client, and after that client
+leaves the slot stays taken for ``hold_session_s`` (new connections are accepted and closed at
+once).  Injectable: a delayed reply (:meth:`FakeDobotController.delay_reply`), a packet cut
+short and spliced onto the next (:meth:`~FakeDobotController.splice_feedback`), corrupt packets.
 
 Example:
     with FakeDobotController("v4") as fake:
@@ -41,15 +52,20 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from robot_app.backends.dobot.config import DobotConfig
 
-__all__ = ["FakeAG95", "FakeDobotController", "Fault", "Received"]
+__all__ = ["ALARM_ID", "ESTOP_ALARM_ID", "FakeAG95", "FakeDobotController", "FakeKinematics", "Fault", "Received"]
 
 # CR5 joint limits [deg] (cr5_robot.xacro: +-6.28 rad, J3 +-2.792 rad).
 JOINT_LIMITS_DEG = np.array([360.0, 360.0, 160.0, 360.0, 360.0, 360.0])
 MOTION_COMMANDS = {"servoj", "movj", "jointmovj"}
 QUEUE_DEPTH = 64
+# Commands that only read state: answered in every state (alarm, e-stop, power off).
+QUERIES = {"robotmode", "getangle", "geterrorid", "getpose", "positivekin", "positivesolution"}
+ESTOP_ALARM_ID = 1537  # "Emergency stop button pressed" in Dobot's TCP-IP-Python-V4 alarm example
+ALARM_ID = 48  # "Joint1 is overspeed" (Dobot alarmController.json)
 
 
 class Fault(enum.Enum):
@@ -62,12 +78,60 @@ class Fault(enum.Enum):
 
 @dataclass(frozen=True)
 class Received:
-    """One command as received: port role, raw text, lower-case name, the ErrorID replied."""
+    """One command as received: port role, raw text, lower-case name, the ErrorID replied, and
+    when it arrived (``time.monotonic()`` [s])."""
 
     role: str
     text: str
     name: str
     code: int
+    at_s: float
+
+
+class FakeKinematics:
+    """The CR5's forward kinematics from standard DH parameters, as a controller computes them.
+
+    Written from the arm's dimensions (d1 147, a2 427, a3 357, d4 141, d5 116, d6 105 mm; zero
+    pose upright), not from the project's URDF or ``robot_app.kinematics``.  ``vendor_offsets``
+    adds the +-0.34866 mm y offsets of joints 3 and 4 of Dobot's ``cr5_robot.xacro`` (a real
+    controller's model; the project URDF drops them).  ``tool_offset_mm`` is where the
+    controller's tool 0 lies in the flange frame: (0, 0, 0) on a correct controller; anything
+    else makes GetPose / PositiveKin deliberately disagree with the project's flange.
+    """
+
+    # a [mm], alpha [rad], d [mm], theta offset [rad], per joint
+    DH = (
+        (0.0, math.pi / 2, 147.0, 0.0),
+        (427.0, 0.0, 0.0, math.pi / 2),
+        (357.0, 0.0, 0.0, 0.0),
+        (0.0, math.pi / 2, 141.0, math.pi / 2),
+        (0.0, -math.pi / 2, 116.0, 0.0),
+        (0.0, 0.0, 105.0, 0.0),
+    )
+    XACRO_Y_OFFSET_MM = 0.34866
+
+    def __init__(self, *, vendor_offsets: bool = True, tool_offset_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)):
+        self.vendor_offsets = vendor_offsets
+        self.tool_offset_mm = np.asarray(tool_offset_mm, dtype=float)
+
+    @staticmethod
+    def _dh(a: float, alpha: float, d: float, theta: float) -> np.ndarray:
+        ct, st, ca, sa = math.cos(theta), math.sin(theta), math.cos(alpha), math.sin(alpha)
+        return np.array(
+            [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]]
+        )
+
+    def pose_mm_deg(self, q_deg: np.ndarray) -> np.ndarray:
+        """(6,) tool-0 pose at joints ``q_deg`` (6,): x, y, z [mm], rx, ry, rz [deg], fixed-axis XYZ."""
+        T = np.eye(4)
+        for i, (a, alpha, d, offset) in enumerate(self.DH):
+            T = T @ self._dh(a, alpha, d, math.radians(q_deg[i]) + offset)
+            if self.vendor_offsets and i in (1, 2):  # after joint 2: +y; after joint 3: -y (DH frames)
+                shift = np.eye(4)
+                shift[1, 3] = self.XACRO_Y_OFFSET_MM if i == 1 else -self.XACRO_Y_OFFSET_MM
+                T = T @ shift
+        p = T[:3, 3] + T[:3, :3] @ self.tool_offset_mm
+        return np.concatenate([p, Rotation.from_matrix(T[:3, :3]).as_euler("xyz", degrees=True)])
 
 
 class _Reject(Exception):
@@ -186,8 +250,12 @@ def _in_range(value: float, low: float, high: float, position: int) -> float:
     return value
 
 
-def _unquote(text: str) -> str:
-    return text.strip().strip("\"'")
+def _string(text: str, position: int) -> str:
+    """A string parameter: it must be double-quoted, as the guides show (``"U16"``, ``"N"``)."""
+    text = text.strip()
+    if len(text) < 2 or text[0] != '"' or text[-1] != '"':
+        raise _Reject(-30000 - position)
+    return text[1:-1]
 
 
 class FakeDobotController:
@@ -196,7 +264,8 @@ class FakeDobotController:
     Args:
         protocol: "v3" or "v4".
         q_deg: initial joints [deg].
-        tcp_pose_mm_deg: ToolVectorActual reported in every packet (no kinematics here).
+        kinematics: the controller's forward kinematics (default: a correct CR5 with the vendor
+            offsets); give one with a ``tool_offset_mm`` to make it deliberately wrong.
         enabled: start enabled (else EnableRobot() is needed).
         joint_speed_deg_s: MovJ joint speed at SpeedFactor 100.
         feedback_period_s: feedback packet period.
@@ -205,6 +274,7 @@ class FakeDobotController:
         refuse: roles whose port refuses connections.
         feedback_silent: accept feedback clients but never send a packet.
         gripper: the AG-95 on the tool RS-485 (None: nothing answers on the bus).
+        hold_session_s: a single-client port stays taken this long after its client left.
     """
 
     def __init__(
@@ -212,7 +282,7 @@ class FakeDobotController:
         protocol: str = "v4",
         *,
         q_deg: tuple[float, ...] = (0.0, 10.0, 90.0, 0.0, -90.0, 0.0),
-        tcp_pose_mm_deg: tuple[float, ...] = (400.0, -120.0, 500.0, 180.0, 0.0, 90.0),
+        kinematics: FakeKinematics | None = None,
         enabled: bool = False,
         joint_speed_deg_s: float = 180.0,
         feedback_period_s: float = 0.008,
@@ -221,6 +291,7 @@ class FakeDobotController:
         refuse: tuple[str, ...] = (),
         feedback_silent: bool = False,
         gripper: FakeAG95 | None = None,
+        hold_session_s: float = 0.0,
     ) -> None:
         if protocol not in ("v3", "v4"):
             raise ValueError(f"protocol must be 'v3' or 'v4', got {protocol!r}")
@@ -233,7 +304,8 @@ class FakeDobotController:
         self.refuse = refuse
         self.feedback_silent = feedback_silent
         self.gripper = gripper
-        self.tcp_pose_mm_deg = np.asarray(tcp_pose_mm_deg, dtype=float)
+        self.kinematics = kinematics or FakeKinematics()
+        self.hold_session_s = hold_session_s
         self.tool_do = {1: 0, 2: 0}
         self.tool_di = {1: 0, 2: 0}
 
@@ -249,6 +321,9 @@ class FakeDobotController:
         self._next_id = 1
         self._current_id = 0
         self._corrupt: str | None = None
+        self._splice_at: int | None = None
+        self._delays: list[list] = []  # [command name, replies to let pass first, delay s]
+        self._held_until: dict[str, float] = {}
         self._tool = {"mode": 0, "power": 0, "baud": 0, "parity": "", "stop_bits": 0}
         self._masters: dict[int, dict] = {}
 
@@ -263,11 +338,14 @@ class FakeDobotController:
         self._threads: list[threading.Thread] = []
         self._running = False
         self._t0 = 0.0
+        self._last_step = 0.0
+        # Per accepted ServoJ: how far [deg] its target lay from where the arm was when it arrived.
+        self.servo_jumps_deg: list[float] = []
 
     # --- lifecycle ------------------------------------------------------------------------
     def start(self) -> FakeDobotController:
         self._running = True
-        self._t0 = time.monotonic()
+        self._t0 = self._last_step = time.monotonic()
         for role in self.roles:
             listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
             listener.bind(("127.0.0.1", 0))
@@ -309,13 +387,16 @@ class FakeDobotController:
             "dashboard_port": self.ports["dashboard"],
             "motion_port": self.ports.get("motion", 30003),
             "feedback_port": self.ports["feedback"],
-            "connect_timeout_s": 1.0,
-            "reply_timeout_s": 1.0,
-            "feedback_timeout_s": 1.0,
+            # Generous timeouts: the test machine may be loaded (a starved process misses 1 s easily).
+            "connect_timeout_s": 2.0,
+            "connect_retry_window_s": 2.0,
+            "reply_timeout_s": 2.0,
+            "feedback_timeout_s": 3.0,
             "enable_timeout_s": 2.0,
             "servo_period_s": 0.01 if self.protocol == "v4" else 0.02,
+            "servoj_max_lag_s": 5.0,  # generous: the test machine may be loaded
             "speed_factor_percent": 100,
-            "completion_timeout_margin_s": 2.0,
+            "completion_timeout_margin_s": 10.0,
         }
         values.update(overrides)
         return DobotConfig(**values)
@@ -341,6 +422,18 @@ class FakeDobotController:
         with self._lock:
             return self._speed_factor
 
+    @property
+    def tcp_pose_mm_deg(self) -> np.ndarray:
+        """(6,) ToolVectorActual now: the fake's own FK of tool 0 at the current joints [mm, deg]."""
+        with self._lock:
+            return self.kinematics.pose_mm_deg(self._q)
+
+    @property
+    def queued_motions(self) -> int:
+        """Queued MovJ/ToolDO commands not yet finished, plus a ServoJ still moving."""
+        with self._lock:
+            return len(self._queue) + (self._servo is not None)
+
     def commands(self, role: str | None = None) -> list[Received]:
         with self._lock:
             return [r for r in self._received if role is None or r.role == role]
@@ -356,6 +449,18 @@ class FakeDobotController:
         with self._lock:
             self._corrupt = kind
 
+    def splice_feedback(self, cut_bytes: int = 720) -> None:
+        """Send the next packet cut short after ``cut_bytes``, so the one after it follows on directly."""
+        if not 0 < cut_bytes < 1440:
+            raise ValueError(cut_bytes)
+        with self._lock:
+            self._splice_at = cut_bytes
+
+    def delay_reply(self, name: str, delay_s: float, *, after: int = 0) -> None:
+        """Hold the reply to a ``name`` command (lower case) for ``delay_s``, letting ``after`` pass first."""
+        with self._lock:
+            self._delays.append([name, after, delay_s])
+
     def trigger(self, fault: Fault) -> None:
         """Apply ``fault`` now."""
         with self._lock:
@@ -368,12 +473,12 @@ class FakeDobotController:
 
     def _apply(self, fault: Fault) -> None:
         self.fault_index = len(self._received)
+        if fault is Fault.DROP:  # the links go; queued and streamed motion goes on, unwatched
+            self._close_clients()
+            return
         self._servo = None
         self._queue.clear()
         self._qd[:] = 0.0
-        if fault is Fault.DROP:
-            self._close_clients()
-            return
         if fault is Fault.ALARM or (fault is Fault.COLLISION and self.protocol == "v3"):
             self._alarm, self._enabled = True, False
         elif fault is Fault.COLLISION:
@@ -403,8 +508,9 @@ class FakeDobotController:
             except OSError:
                 return
             with self._lock:
-                if role == "dashboard" and self._clients[role]:
-                    conn.close()  # the dashboard port serves one client
+                single = role == "dashboard" or (role == "motion" and self.protocol == "v3")
+                if single and (self._clients[role] or time.monotonic() < self._held_until.get(role, 0.0)):
+                    conn.close()  # one client at a time, and the old session's slot is not free yet
                     continue
                 self._clients[role].append(conn)
             self._spawn(self._watch_feedback if role == "feedback" else self._serve, role, conn)
@@ -413,6 +519,7 @@ class FakeDobotController:
         with self._lock:
             if conn in self._clients[role]:
                 self._clients[role].remove(conn)
+                self._held_until[role] = time.monotonic() + self.hold_session_s
         conn.close()
 
     def _watch_feedback(self, role: str, conn: socket.socket) -> None:
@@ -444,6 +551,7 @@ class FakeDobotController:
             while (taken := self._take_command(buffer)) is not None:
                 text, buffer = taken
                 reply = self._handle(role, text)
+                self._hold_reply(text)
                 try:
                     self._send_reply(conn, reply)
                 except OSError:
@@ -453,6 +561,20 @@ class FakeDobotController:
                         fault, self._scheduled = self._scheduled[0], None
                         self._apply(fault)
         self._forget(role, conn)
+
+    def _hold_reply(self, text: str) -> None:
+        name = text[: text.index("(")].strip().lower()
+        with self._lock:
+            rule = next((r for r in self._delays if r[0] == name), None)
+            if rule is None:
+                return
+            if rule[1] > 0:
+                rule[1] -= 1
+                return
+            self._delays.remove(rule)
+        deadline = time.monotonic() + rule[2]
+        while self._running and time.monotonic() < deadline:
+            time.sleep(0.005)
 
     def _send_reply(self, conn: socket.socket, reply: str) -> None:
         data = reply.encode("ascii")
@@ -495,7 +617,7 @@ class FakeDobotController:
                 code, values = 0, self._dispatch(role, key, text[text.index("(") + 1 : -1])
             except _Reject as rej:
                 code, values = rej.code, ""
-            self._received.append(Received(role, text, key, code))
+            self._received.append(Received(role, text, key, code, time.monotonic()))
             if code == 0 and key in MOTION_COMMANDS:
                 self._motion_count += 1
         return f"{code},{{{values}}},{text};"
@@ -511,8 +633,11 @@ class FakeDobotController:
             "speedfactor": (1, 1, (), self._speed_factor_cmd),
             "robotmode": (0, 0, (), lambda pos, named: str(self._mode())),
             "getangle": (0, 0, (), lambda pos, named: ",".join(f"{v:.6f}" for v in self._q)),
+            "geterrorid": (0, 0, (), self._get_error_id),
             "tooldo": (2, 2, (), self._tool_do_queued),
             "tooldi": (1, 1, (), self._tool_di_cmd),
+            "settoolmode": (2, 3, (), self._set_tool_mode),
+            "settoolpower": (1, 2, (), self._set_tool_power),
             "modbuscreate": (3, 4, (), self._modbus_create),
             "modbusclose": (1, 1, (), self._modbus_close),
             "setholdregs": (4, 5, (), self._set_hold_regs),
@@ -522,16 +647,18 @@ class FakeDobotController:
             dashboard |= {
                 "stop": (0, 0, (), self._stop_motion),
                 "tooldoinstant": (2, 2, (), self._tool_do_instant),
-                "settoolmode": (2, 3, (), self._set_tool_mode),
-                "settoolpower": (1, 2, (), self._set_tool_power),
                 "settool485": (1, 4, (), self._set_tool_485),
                 "modbusrtucreate": (2, 5, (), self._modbus_rtu_create),
+                "getpose": (0, 0, ("user", "tool"), self._get_pose),
+                "positivekin": (6, 6, ("user", "tool"), self._positive_kin),
             }
         else:
             dashboard |= {
                 "resetrobot": (0, 0, (), self._stop_motion),
                 "tooldoexecute": (2, 2, (), self._tool_do_instant),
                 "setterminal485": (4, 4, (), self._set_terminal_485),
+                "getpose": (0, 2, (), self._get_pose),
+                "positivesolution": (8, 8, (), self._positive_kin),
             }
         motion = {
             "servoj": (6, 6 if v4 else 9, ("t", "aheadtime", "gain") if v4 else (), self._servoj),
@@ -542,6 +669,8 @@ class FakeDobotController:
                 self._movj if v4 else self._joint_movj,
             ),
         }
+        if not v4:
+            motion["sync"] = (0, 0, (), lambda pos, named: "")  # the queue drains at once in this fake
         table = (motion if role == motion_role else {}) | (dashboard if role == "dashboard" else {})
         if key not in table:
             raise _Reject(-10000)
@@ -567,9 +696,9 @@ class FakeDobotController:
         return handler(positional, named)
 
     def _check_state(self, key: str) -> None:
-        if key in ("robotmode", "getangle"):
+        if key in QUERIES:
             return
-        if self._estop:
+        if self._estop and key not in ("stop", "resetrobot"):  # a latched e-stop may accept Stop()
             raise _Reject(-3)
         if self._power_off and key != "poweron":
             raise _Reject(-4)
@@ -640,6 +769,8 @@ class FakeDobotController:
                 _in_range(_number(text, position), low, high, position)
         if self._queue:
             raise _Reject(-1)  # ServoJ does not mix with queued motion
+        self._advance()  # the arm's state now, however late the simulation thread runs
+        self.servo_jumps_deg.append(float(np.max(np.abs(target - self._q))))
         self._servo = (self._q.copy(), target, t, 0.0)
         return ""
 
@@ -668,6 +799,40 @@ class FakeDobotController:
 
     def _joint_movj(self, pos, named) -> str:
         return self._enqueue(_QueueItem(self._new_id(), target_deg=self._joints(pos)))
+
+    def _get_error_id(self, pos, named) -> str:
+        ids = [ESTOP_ALARM_ID] if self._estop else [ALARM_ID] if self._alarm else []
+        return "[" + ",".join(["[" + ",".join(map(str, ids)) + "]"] + ["[]"] * 6) + "]"
+
+    def _frames(self, user_text: str | None, tool_text: str | None, first: int) -> None:
+        """Only user 0 / tool 0 (the base and the bare flange) exist in this fake; others get -1."""
+        for i, text in enumerate((user_text, tool_text)):
+            if text is not None and _number(text, first + i) != 0:
+                raise _Reject(-1)
+
+    def _pose_text(self, q_deg: np.ndarray) -> str:
+        return ",".join(f"{v:.6f}" for v in self.kinematics.pose_mm_deg(q_deg))
+
+    def _get_pose(self, pos, named) -> str:
+        if self.protocol == "v4":
+            if ("user" in named) != ("tool" in named):
+                raise _Reject(-20000)  # pass both or neither
+            user, tool = named.get("user"), named.get("tool")
+            self._frames(user and user[1], tool and tool[1], 1)
+        else:
+            if len(pos) == 1:
+                raise _Reject(-20000)
+            self._frames(*(pos or (None, None)), 1)
+        return self._pose_text(self._q)
+
+    def _positive_kin(self, pos, named) -> str:
+        q = self._joints(pos[:6])
+        if self.protocol == "v4":
+            user, tool = named.get("user"), named.get("tool")
+            self._frames(user and user[1], tool and tool[1], 7)
+        else:
+            self._frames(pos[6], pos[7], 7)
+        return self._pose_text(q)
 
     def _tool_index(self, text: str, position: int, table: dict[int, int]) -> int:
         index = _number(text, position)
@@ -703,17 +868,15 @@ class FakeDobotController:
 
     def _set_tool_485(self, pos, named) -> str:
         self._tool["baud"] = int(_number(pos[0], 1))
-        self._tool["parity"] = _unquote(pos[1]) if len(pos) > 1 else "N"
+        self._tool["parity"] = _string(pos[1], 2) if len(pos) > 1 else "N"
         self._tool["stop_bits"] = int(_number(pos[2], 3)) if len(pos) > 2 else 1
         return ""
 
     def _set_terminal_485(self, pos, named) -> str:
-        # V3 has no SetToolMode/SetToolPower: the tool RS-485 is always powered in 485 mode.
+        # Line settings only: the tool port still needs SetToolMode and SetToolPower, as on V4.
         self._tool.update(
-            mode=1,
-            power=1,
             baud=int(_number(pos[0], 1)),
-            parity=_unquote(pos[2]),
+            parity=_string(pos[2], 3),
             stop_bits=int(_number(pos[3], 4)),
         )
         return ""
@@ -730,7 +893,7 @@ class FakeDobotController:
             {
                 "slave": int(_number(pos[0], 1)),
                 "baud": int(_number(pos[1], 2)),
-                "parity": _unquote(pos[2]) if len(pos) > 2 else "E",  # the V4 default is even parity
+                "parity": _string(pos[2], 3) if len(pos) > 2 else "E",  # the V4 default is even parity
                 "tool_port": True,
             }
         )
@@ -738,7 +901,7 @@ class FakeDobotController:
     def _modbus_create(self, pos, named) -> str:
         rtu = len(pos) == 4 and _number(pos[3], 4) == 1
         # Only the controller's transparent tool RS-485 port (127.0.0.1:60000, RTU) has a slave here.
-        tool_port = rtu and _unquote(pos[0]) == "127.0.0.1" and _number(pos[1], 2) == 60000
+        tool_port = rtu and _string(pos[0], 1) == "127.0.0.1" and _number(pos[1], 2) == 60000
         return self._new_master(
             {"slave": int(_number(pos[2], 3)), "baud": None, "parity": None, "tool_port": tool_port}
         )
@@ -772,7 +935,7 @@ class FakeDobotController:
         values = [int(_number(v, 4)) for v in _split_args(table[1:-1])]
         if len(values) != count:
             raise _Reject(-40004)
-        if len(pos) == 5 and _unquote(pos[4]) != "U16":
+        if len(pos) == 5 and _string(pos[4], 5) != "U16":
             raise _Reject(-40005)
         for i, value in enumerate(values):
             gripper.write(addr + i, value)
@@ -782,7 +945,7 @@ class FakeDobotController:
         gripper = self._bus_slave(pos[0])
         addr = int(_number(pos[1], 2))
         count = int(_in_range(_number(pos[2], 3), 1, 16, 3))
-        if len(pos) == 4 and _unquote(pos[3]) != "U16":
+        if len(pos) == 4 and _string(pos[3], 4) != "U16":
             raise _Reject(-40004)
         return ",".join(str(gripper.read(addr + i)) for i in range(count))
 
@@ -839,8 +1002,10 @@ class FakeDobotController:
         struct.pack_into("<d", buf, 64, 1.0)
         struct.pack_into("<6d", buf, 432, *self._q)
         struct.pack_into("<6d", buf, 480, *self._qd)
-        struct.pack_into("<6d", buf, 624, *self.tcp_pose_mm_deg)
+        struct.pack_into("<6d", buf, 624, *self.kinematics.pose_mm_deg(self._q))
+        buf[1025] = int(self._enabled)  # brakes released while enabled
         buf[1026] = int(self._enabled)
+        buf[1028] = int(self._servo is not None or bool(self._queue))
         buf[1029] = int(self._alarm or self._estop)
         buf[1031] = 5
         if self.protocol == "v4":
@@ -848,15 +1013,21 @@ class FakeDobotController:
             struct.pack_into("<Q", buf, 1112, self._current_id)
         return bytes(buf)
 
+    def _advance(self) -> None:
+        """Step the simulation up to now (caller holds the lock)."""
+        now = time.monotonic()
+        self._step(now - self._last_step)
+        self._last_step = now
+
     def _sim_loop(self) -> None:
-        last = time.monotonic()
         while self._running:
             now = time.monotonic()
             with self._lock:
-                self._step(now - last)
+                self._advance()
                 packet = self._packet()
+                if self._splice_at is not None:
+                    packet, self._splice_at = packet[: self._splice_at], None
                 clients = list(self._clients["feedback"])
-            last = now
             if not self.feedback_silent:
                 for conn in clients:
                     try:

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from robot_app.backends.base import DeviceNotConnectedError, GripperError
+from robot_app.backends.base import DeviceNotConnectedError, GripperError, RobotCommandError
 from robot_app.backends.dobot import (
     AG95GripperConfig,
     DigitalGripperConfig,
@@ -18,11 +18,14 @@ from tests.fakes.dobot_controller import FakeAG95, FakeDobotController
 
 PROTOCOLS = ["v4", "v3"]
 AG95 = AG95GripperConfig(speed_percent=100, poll_period_s=0.005, init_timeout_s=1.0, tool_power_settle_s=0.0)
-# Bus set-up commands per controller version, in order (V4 guide; V3 guide for SetTerminal485/ModbusCreate).
+# Bus set-up commands per controller version, in order (robot-stack.md section 3: tool mode, tool
+# power, line settings, Modbus master; V3 guide for SetTerminal485/ModbusCreate).
 SETUP = {
     "v4": ["settoolmode", "settoolpower", "settool485", "modbusrtucreate"],
-    "v3": ["setterminal485", "modbuscreate"],
+    "v3": ["settoolmode", "settoolpower", "setterminal485", "modbuscreate"],
 }
+# String parameters as the guides write them, double-quoted.
+LINE_SETTINGS = {"v4": 'SetTool485(115200,"N",1)', "v3": 'SetTerminal485(115200,8,"N",1)'}
 
 
 def _connected(protocol: str, gripper: FakeAG95 | None = None):
@@ -66,6 +69,32 @@ def test_ag95_initialises_and_detects_an_object(rig, protocol):
         assert gripper.width() == pytest.approx(AG95.max_width_m, abs=0.001)
     assert not any(c.name == "modbusclose" and c.code != 0 for c in fake.commands())
     assert fake.commands()[-1].name == "modbusclose"
+
+
+def test_ag95_powers_the_tool_port_in_order_with_quoted_strings(rig, protocol):
+    # Issue 14 item 2 (V3 never powered the tool port) and item 7 (strings unquoted).
+    fake, robot = rig
+    with DobotAG95Gripper(robot, AG95) as gripper:
+        gripper.close()
+    sent = fake.commands("dashboard")
+    names = [c.name for c in sent]
+    start = names.index("settoolmode")
+    setup = sent[start : start + len(SETUP[protocol])]
+    assert [c.name for c in setup] == SETUP[protocol] and all(c.code == 0 for c in setup)
+    assert setup[0].text == "SetToolMode(1,0)" and setup[1].text == "SetToolPower(1)"
+    assert setup[1].at_s - setup[0].at_s >= 0.004 and setup[2].at_s - setup[1].at_s >= 0.004
+    assert setup[2].text == LINE_SETTINGS[protocol]
+    writes = [c for c in sent if c.name == "setholdregs"]
+    assert writes and all(c.text.endswith(',"U16")') and c.code == 0 for c in writes)
+    assert all(c.text.endswith(',"U16")') for c in sent if c.name == "getholdregs")
+
+
+def test_the_fake_rejects_unquoted_strings(robot_only, protocol):
+    fake, robot = robot_only
+    command, position = ("SetTool485(115200,N,1)", 2) if protocol == "v4" else ("SetTerminal485(115200,8,N,1)", 3)
+    with pytest.raises(RobotCommandError) as info:
+        robot.command(command)
+    assert info.value.code == -30000 - position  # a type error of the string parameter
 
 
 def test_ag95_close_on_nothing_is_not_detected(rig):

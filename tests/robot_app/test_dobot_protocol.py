@@ -21,17 +21,24 @@ from robot_app.backends.base import (
 )
 from robot_app.backends.dobot.config import AG95GripperConfig, DigitalGripperConfig, DobotConfig
 from robot_app.backends.dobot.protocol import (
+    AlarmIds,
     Feedback,
+    FeedbackFramer,
     ProtocolError,
     ReplyFramer,
     build_feedback,
+    classify_fault,
     describe_error,
     error_for_code,
     format_command,
+    get_pose_command,
     mode_fault,
     movj_joint_command,
+    parse_error_ids,
     parse_feedback,
+    parse_pose,
     parse_reply,
+    positive_kin_command,
     servoj_command,
     stop_command,
     tool_do_command,
@@ -46,8 +53,17 @@ def test_format_command_numbers_sequences_and_named():
     assert format_command("EnableRobot") == "EnableRobot()"
     assert format_command("SpeedFactor", 30) == "SpeedFactor(30)"
     assert format_command("X", 1.5, -0.25, 2.0, 1e-9) == "X(1.5,-0.25,2,0)"
-    assert format_command("SetHoldRegs", 0, 259, 1, [500], "U16") == "SetHoldRegs(0,259,1,{500},U16)"
     assert format_command("MovJ", joint=[1, 2.5]) == "MovJ(joint={1,2.5})"
+
+
+def test_format_command_quotes_strings_as_the_guides_show():
+    # Issue 14 item 7: the guides write SetHoldRegs(...,"U16"), SetTool485(115200,"N",1).
+    assert format_command("SetHoldRegs", 0, 259, 1, [500], "U16") == 'SetHoldRegs(0,259,1,{500},"U16")'
+    assert format_command("SetTerminal485", 115200, 8, "N", 1) == 'SetTerminal485(115200,8,"N",1)'
+    assert format_command("ModbusCreate", "127.0.0.1", 60000, 1, 1) == 'ModbusCreate("127.0.0.1",60000,1,1)'
+    for bad in ('a"b', "x)", "tab\t", "é"):
+        with pytest.raises(ValueError, match="string parameter"):
+            format_command("X", bad)
 
 
 def test_format_command_rejects_bad_input():
@@ -73,6 +89,19 @@ def test_joint_movj_stop_and_tool_do_per_version():
     assert tool_do_command(1, 1, queued=False, protocol="v4") == "ToolDOInstant(1,1)"
     assert tool_do_command(2, 0, queued=False, protocol="v3") == "ToolDOExecute(2,0)"
     assert tool_do_command(1, 0, queued=True, protocol="v4") == "ToolDO(1,0)"
+
+
+def test_kinematics_queries_per_version():
+    q = np.radians(Q_DEG)
+    assert get_pose_command("v4") == "GetPose(user=0,tool=0)"
+    assert get_pose_command("v3") == "GetPose(0,0)"
+    assert positive_kin_command(q, "v4") == "PositiveKin(10,-20,30,0,90,-45,user=0,tool=0)"
+    assert positive_kin_command(q, "v3") == "PositiveSolution(10,-20,30,0,90,-45,0,0)"
+    # The V3 guide's example reply for PositiveSolution(0,0,-90,0,90,0,...).
+    pose = parse_pose(parse_reply("0,{473.000000,-141.000000,469.000000,-180.000000,-0.000000,-90.000000},X()"))
+    np.testing.assert_allclose(pose, [0.473, -0.141, 0.469, -np.pi, 0.0, -np.pi / 2])
+    with pytest.raises(ProtocolError, match="6-value pose"):
+        parse_pose(parse_reply("0,{1,2,3},GetPose()"))
 
 
 # --- replies and framing ------------------------------------------------------------------
@@ -209,6 +238,47 @@ def test_error_codes_map_to_typed_faults(code, kind, meaning):
         assert (err.command, err.code) == ("Cmd(1)", code)
 
 
+def test_error_ids_parse_controller_and_servo_lists():
+    ids = parse_error_ids(parse_reply("0,{[[1537,22],[],[],[5],[],[],[]]},GetErrorID()"))
+    assert ids == AlarmIds((1537, 22), ((), (), (5,), (), (), ()))
+    assert ids.any
+    assert parse_error_ids(parse_reply("0,{[1537,2048]},GetErrorID()")) == AlarmIds((1537, 2048))
+    none = parse_error_ids(parse_reply("0,{[[],[],[],[],[],[],[]]},GetErrorID()"))
+    assert not none.any and parse_error_ids(parse_reply("0,{},GetErrorID()")) == AlarmIds(())
+    for text in ("0,{[[1],x]},GetErrorID()", "0,{7},GetErrorID()", "0,{[[1.5]]},GetErrorID()"):
+        with pytest.raises(ProtocolError, match="GetErrorID"):
+            parse_error_ids(parse_reply(text))
+
+
+ESTOP_IDS = (1537,)
+
+
+@pytest.mark.parametrize(
+    ("mode", "alarms", "codes", "protocol", "kind"),
+    [
+        # Issue 14 item 1: an e-stop alarm id decides, even if every reply said 0.
+        (9, AlarmIds((1537,)), (), "v4", RobotEStop),
+        (9, AlarmIds((1537,)), (), "v3", RobotEStop),
+        (9, AlarmIds((48,)), (), "v4", RobotAlarm),
+        (9, None, (-3,), "v4", RobotEStop),  # no ids readable: a -3 among the replies
+        (9, AlarmIds(()), (-4,), "v4", RobotPowerOff),
+        (3, AlarmIds(()), (), "v4", RobotPowerOff),
+        (4, AlarmIds(()), (-4,), "v3", RobotPowerOff),  # V3 has no power-off mode
+        (11, AlarmIds(()), (), "v4", RobotCollision),
+        (5, AlarmIds(()), (), "v4", type(None)),
+        (4, AlarmIds(()), (), "v3", type(None)),
+    ],
+)
+def test_classify_fault_decides_from_the_controller_state(mode, alarms, codes, protocol, kind):
+    fault = classify_fault(mode, protocol, alarms=alarms, estop_alarm_ids=ESTOP_IDS, reply_codes=codes)
+    assert type(fault) is kind
+
+
+def test_classify_fault_uses_the_error_status_byte_and_names_the_ids():
+    fault = classify_fault(5, "v4", alarms=AlarmIds((48,), ((), (7,))), estop_alarm_ids=ESTOP_IDS, error_status=True)
+    assert isinstance(fault, RobotAlarm) and "[48]" in str(fault) and "[7]" in str(fault)
+
+
 def test_mode_faults_per_version():
     assert isinstance(mode_fault(9, "v4"), RobotAlarm)
     assert isinstance(mode_fault(9, "v3"), RobotAlarm)
@@ -221,14 +291,14 @@ def test_mode_faults_per_version():
 
 
 # --- feedback packet ----------------------------------------------------------------------
-def _hand_packet(*, length=1440, test_value=0x0123456789ABCDEF) -> bytes:
+def _hand_packet(*, length=1440, test_value=0x0123456789ABCDEF, mode=7, stamp=123456, q_deg=Q_DEG) -> bytes:
     """A packet written straight from the V4 guide's offset table."""
     buf = bytearray(1440)
     struct.pack_into("<H", buf, 0, length)
-    struct.pack_into("<QQQQ", buf, 8, 0b101, 0b10, 7, 123456)
+    struct.pack_into("<QQQQ", buf, 8, 0b101, 0b10, mode, stamp)
     struct.pack_into("<Q", buf, 48, test_value)
     struct.pack_into("<d", buf, 64, 0.5)
-    struct.pack_into("<6d", buf, 432, *Q_DEG)
+    struct.pack_into("<6d", buf, 432, *q_deg)
     struct.pack_into("<6d", buf, 480, 180.0, 0, 0, 0, 0, -90.0)
     struct.pack_into("<6d", buf, 624, 500.0, -100.0, 250.0, 180.0, 0.0, 90.0)
     buf[1026], buf[1029], buf[1031], buf[1038] = 1, 0, 115, 1
@@ -288,11 +358,44 @@ def test_build_writes_documented_offsets_and_round_trips():
         (_hand_packet() + b"\0", "1441 bytes"),
         (_hand_packet(length=1400), "len field is 1400"),
         (_hand_packet(test_value=0), "TestValue"),
+        (_hand_packet()[:720] + _hand_packet(stamp=123464)[:720], "start of another packet at byte 720"),
+        (_hand_packet(mode=0), "robot mode 0"),
+        (_hand_packet(mode=12), "robot mode 12"),
+        (_hand_packet(q_deg=(np.nan, 0, 0, 0, 0, 0)), "not finite"),
     ],
 )
 def test_parse_rejects_invalid_packets(packet, message):
     with pytest.raises(ProtocolError, match=message):
         parse_feedback(packet, "v4")
+
+
+def _stream(*stamps: int) -> list[bytes]:
+    return [_hand_packet(stamp=s, q_deg=(s / 1000.0, 0, 0, 0, 0, 0)) for s in stamps]
+
+
+def test_feedback_framer_passes_good_packets_in_any_chunking():
+    data = b"".join(_stream(8, 16, 24))
+    framer = FeedbackFramer("v4")
+    got = [fb.timestamp_ms for i in range(0, len(data), 333) for fb in framer.feed(data[i : i + 333])]
+    assert got == [8, 16, 24] and framer.rejected == 0
+
+
+def test_feedback_framer_drops_a_spliced_packet_and_resynchronises():
+    # Issue 14 item 6: the first 720 bytes of one packet, then the next packet from its start.
+    a, b, c = _stream(8, 16, 24)
+    framer = FeedbackFramer("v4")
+    got = framer.feed(a[:720] + b + c)
+    assert [fb.timestamp_ms for fb in got] == [16, 24]
+    assert framer.rejected == 1 and "another packet" in framer.last_reject
+
+
+def test_feedback_framer_skips_misaligned_bytes_and_stamps_going_back():
+    a, b, c, d = _stream(8, 16, 24, 4)
+    framer = FeedbackFramer("v4")
+    got = framer.feed(b"\x00" * 100 + a + b[300:] + c + d)
+    assert [fb.timestamp_ms for fb in got] == [8, 24]  # b is cut, d goes back in time
+    assert framer.rejected == 3 and "went back" in framer.last_reject
+    assert framer.feed(b"\xff" * 5000) == [] and framer.rejected == 4
 
 
 # --- configs ------------------------------------------------------------------------------

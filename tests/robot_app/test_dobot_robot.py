@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 
@@ -26,7 +27,7 @@ PROTOCOLS = ["v4", "v3"]
 STOP = {"v4": "stop", "v3": "resetrobot"}
 
 
-def _wait_until(predicate, timeout_s: float = 2.0) -> bool:
+def _wait_until(predicate, timeout_s: float = 5.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while not predicate():
         if time.monotonic() > deadline:
@@ -79,7 +80,8 @@ def test_connect_enables_sets_speed_and_reads_joints_in_si(fake):
     with DobotCR5Robot(cfg) as robot:
         assert fake.enabled and fake.speed_factor == 35
         names = [c.name for c in fake.commands("dashboard")]
-        assert names[:2] == ["enablerobot", "speedfactor"]
+        # A round trip proves the port, leftover motion is stopped, then enable and speed.
+        assert names[:4] == ["robotmode", STOP[fake.protocol], "enablerobot", "speedfactor"]
         state = robot.state()
         assert (state.mode, state.enabled, state.error) == (5, True, False)
         np.testing.assert_allclose(robot.joint_positions(), np.radians(fake.q_deg), atol=1e-12)
@@ -110,7 +112,8 @@ def test_split_replies_are_reassembled():
 def test_servoj_execution_lands_at_goal(fake, robot):
     traj = _trajectory(robot.joint_positions(), DELTA)
     robot.execute(traj)
-    np.testing.assert_allclose(np.radians(fake.q_deg), traj.q_goal, atol=1e-6)
+    # execute() returns at rest within the settle tolerance (the last ServoJ may still be finishing).
+    np.testing.assert_allclose(np.radians(fake.q_deg), traj.q_goal, atol=robot.config.settle_tolerance_rad)
     servo = [c for c in fake.commands() if c.name == "servoj"]
     period = fake.robot_config().servo_period_s
     assert len(servo) == int(np.ceil(traj.duration_s / period - 1e-9))
@@ -159,8 +162,9 @@ def test_stop_from_another_thread_ends_execute(fake, robot):
     with pytest.raises(ExecutionStopped):
         robot.execute(traj)
     timer.join()
-    stops = [i for i, c in enumerate(fake.commands()) if c.name == STOP[fake.protocol]]
-    assert stops and not _motion_after(fake, stops[0] + 1)
+    first_motion = next(i for i, c in enumerate(fake.commands()) if c.name in MOTION_COMMANDS)
+    stop = _stop_index(fake, first_motion)
+    assert not _motion_after(fake, stop + 1)
     assert np.max(np.abs(np.radians(fake.q_deg) - traj.q_goal)) > 0.01  # it did not finish
 
 
@@ -263,7 +267,7 @@ def test_state_error_codes(fake, robot, fault, kind):
 @pytest.mark.parametrize("kind", ["length", "test_value"])
 def test_bad_feedback_packet_breaks_the_feed(fake, robot, kind):
     fake.corrupt_feedback(kind)
-    assert _wait_until(lambda: _feed_lost(robot))
+    assert _wait_until(lambda: _feed_lost(robot), timeout_s=10.0)
     with pytest.raises(RobotConnectionError, match="feedback stream lost"):
         robot.joint_positions()
 
@@ -291,10 +295,139 @@ def test_failed_connect_cleans_up(protocol, failure):
     with FakeDobotController(protocol, **options) as fake:
         if failure == "alarm":
             fake.trigger(Fault.ALARM)  # EnableRobot() is then rejected with -2
-        robot = DobotCR5Robot(fake.robot_config(connect_timeout_s=0.3))
+        robot = DobotCR5Robot(fake.robot_config(connect_timeout_s=0.3, connect_retry_window_s=0.3))
         with pytest.raises(RobotAlarm if failure == "alarm" else RobotConnectionError):
             robot.connect()
         assert not robot.is_connected
         # Every socket the driver opened is closed (the fake sees the peers go) and the reader thread is gone.
         assert _wait_until(lambda: all(fake.open_connections(role) == 0 for role in fake.roles) and not _threads())
         assert any(c.name == "enablerobot" for c in fake.commands()) == (failure == "alarm")
+
+
+# --- issue 14: hardening found by an independent controller simulator -----------------------
+def _stop_index(fake: FakeDobotController, start: int = 0) -> int:
+    return next(i for i, c in enumerate(fake.commands()[start:], start) if c.name == STOP[fake.protocol])
+
+
+@pytest.mark.parametrize("execution", ["servoj", "movj"])
+def test_estop_is_told_from_the_controller_state_although_stop_answers_0(fake, execution):
+    # Item 1: a latched e-stop answers Stop() with 0; GetErrorID()'s e-stop alarm id decides.
+    with DobotCR5Robot(fake.robot_config(execution=execution, movj_waypoint_period_s=0.1)) as robot:
+        traj = _trajectory(robot.joint_positions(), DELTA, duration_s=0.6)
+        fake.schedule(Fault.ESTOP, after_motion_commands=5 if execution == "servoj" else 6)
+        with pytest.raises(RobotEStop, match="1537"):
+            robot.execute(traj)
+    stop = fake.commands()[_stop_index(fake, fake.fault_index)]
+    assert stop.code == 0
+    assert any(c.name == "geterrorid" for c in fake.commands()[fake.fault_index :])
+
+
+def test_execute_refuses_a_latched_estop_as_an_estop(fake, robot):
+    fake.trigger(Fault.ESTOP)
+    assert _wait_until(lambda: robot.state().mode == 9)
+    with pytest.raises(RobotEStop):
+        robot.execute(_trajectory(robot.joint_positions(), DELTA))
+    assert not _motion_after(fake, 0)
+
+
+def _servo_step_deg(traj: Trajectory, period_s: float) -> float:
+    """Largest joint step [deg] between consecutive ServoJ points of ``traj`` streamed at ``period_s``."""
+    t = np.arange(0.0, traj.duration_s + period_s, period_s)
+    q = np.stack([np.interp(t, traj.t_s, traj.q[:, j]) for j in range(6)], axis=1)
+    return float(np.degrees(np.max(np.abs(np.diff(q, axis=0)))))
+
+
+def test_servoj_stall_beyond_the_margin_stops_instead_of_bursting(fake):
+    # Item 3: a 1.2 s reply delay (under the reply timeout) must not release a backlog of points.
+    cfg = fake.robot_config(servoj_max_lag_s=0.4, reply_timeout_s=3.0)
+    with DobotCR5Robot(cfg) as robot:
+        traj = _trajectory(robot.joint_positions(), DELTA, duration_s=1.0)
+        fake.delay_reply("servoj", 1.2, after=9)
+        with pytest.raises(RobotTimeout, match="fell .* behind"):
+            robot.execute(traj, timeout_s=30.0)
+    servo = [i for i, c in enumerate(fake.commands()) if c.name == "servoj"]
+    assert len(servo) <= 10  # nothing after the stalled point
+    assert _stop_index(fake, servo[-1]) > servo[-1]
+    # No point was ever far ahead of where the arm was when it arrived.
+    assert max(fake.servo_jumps_deg) <= 3 * _servo_step_deg(traj, cfg.servo_period_s)
+
+
+def test_servoj_short_stall_retimes_the_stream_without_a_burst(fake):
+    cfg = fake.robot_config()  # a margin far above the stall (and the test machine's hiccups)
+    with DobotCR5Robot(cfg) as robot:
+        traj = _trajectory(robot.joint_positions(), DELTA, duration_s=1.0)
+        fake.delay_reply("servoj", 0.15, after=9)
+        robot.execute(traj, timeout_s=60.0)
+        np.testing.assert_allclose(np.radians(fake.q_deg), traj.q_goal, atol=cfg.settle_tolerance_rad)
+    assert len(fake.servo_jumps_deg) == int(np.ceil(traj.duration_s / cfg.servo_period_s - 1e-9))
+    # After the stall the stream resumes one point per period: no backlog sent back to back, so no
+    # point lies more than a couple of steps ahead of the arm (a burst would be 7-15 steps).
+    assert max(fake.servo_jumps_deg) <= 3 * _servo_step_deg(traj, cfg.servo_period_s)
+
+
+def test_reconnect_after_a_reply_timeout_waits_for_the_controller_to_free_its_slot(fake):
+    # Item 4: the controller keeps the old session's slot for a while; connect() must retry and
+    # prove every port (V3: the motion port too) before it returns.
+    fake.hold_session_s = 0.5
+    robot = DobotCR5Robot(fake.robot_config(execution="movj", reply_timeout_s=1.0, connect_retry_window_s=5.0))
+    robot.connect()
+    fake.delay_reply("robotmode", 2.0)
+    with pytest.raises(RobotTimeout):
+        robot.command("RobotMode()")
+    robot.connect()  # the link is broken: every socket is closed, then it reconnects
+    try:
+        assert all(fake.open_connections(role) == 1 for role in fake.roles)
+        traj = _trajectory(robot.joint_positions(), DELTA)
+        robot.execute(traj, timeout_s=30.0)
+        np.testing.assert_allclose(np.radians(fake.q_deg), traj.q_goal, atol=1e-6)
+    finally:
+        robot.disconnect()
+
+
+def test_reconnect_after_a_drop_stops_the_queued_waypoints_first(fake, caplog):
+    # Item 5: after a dropped link the controller still runs the queued waypoints; the next
+    # connect() must stop them before anything else, then report where the arm is.
+    fake.joint_speed_deg_s = 8.0  # the 4 waypoints take about 1 s
+    robot = DobotCR5Robot(fake.robot_config(execution="movj", movj_waypoint_period_s=0.25))
+    robot.connect()
+    traj = _trajectory(robot.joint_positions(), DELTA, duration_s=1.0)
+    fake.schedule(Fault.DROP, after_motion_commands=4)
+    with pytest.raises(RobotConnectionError):
+        robot.execute(traj)
+    assert fake.queued_motions > 0
+    robot.disconnect()
+    caplog.set_level(logging.INFO, logger="robot_app.backends.dobot.robot")
+    robot.connect()
+    try:
+        names = [c.name for c in fake.commands()[fake.fault_index :]]
+        assert names.index(STOP[fake.protocol]) < names.index("enablerobot")
+        assert fake.queued_motions == 0
+        assert np.max(np.abs(np.radians(fake.q_deg) - traj.q_goal)) > 0.01  # they did not run on
+        assert "arm at q =" in caplog.text
+    finally:
+        robot.disconnect()
+
+
+def test_a_spliced_feedback_packet_never_reaches_the_state(fake, robot):
+    # Item 6: 720 bytes of one packet, then the next from its start: dropped, and the feed resyncs.
+    seen: list[tuple[bool, int]] = []
+    done = threading.Event()
+
+    def watch() -> None:
+        while not done.is_set():
+            fb = robot.feedback()
+            seen.append((fb.enabled, fb.mode))
+            time.sleep(0.001)
+
+    watcher = threading.Thread(target=watch)
+    watcher.start()
+    received, rejected = robot.feedback_stats()
+    fake.splice_feedback(720)
+    try:
+        assert _wait_until(lambda: robot.feedback_stats()[1] > rejected)
+        assert _wait_until(lambda: robot.feedback_stats()[0] > received + 10)
+    finally:
+        done.set()
+        watcher.join()
+    assert seen and all(s == (True, 5) for s in seen)
+    np.testing.assert_allclose(robot.joint_positions(), np.radians(fake.q_deg), atol=1e-12)

@@ -4,6 +4,7 @@ Public API::
 
     DobotConfig, AG95GripperConfig, DigitalGripperConfig      # typed configs (YAML via estimator.config)
     DobotCR5Robot(config)                                     # robot_app.backends.base.Robot
+    ControllerStatus                                          # DobotCR5Robot.diagnose(): mode, alarm ids, fault
     DobotAG95Gripper(robot, config), DobotDigitalGripper(robot, config)  # base.Gripper
     ExecutionStopped                                          # RobotError: stop() ended execute()
 
@@ -13,11 +14,13 @@ RobotPowerOff, RobotConnectionError, RobotTimeout, RobotCommandError, GripperErr
 
 from robot_app.backends.dobot.config import AG95GripperConfig, DigitalGripperConfig, DobotConfig
 from robot_app.backends.dobot.gripper import DobotAG95Gripper, DobotDigitalGripper, ToolCommander
-from robot_app.backends.dobot.protocol import Feedback, ProtocolError, RobotMode
-from robot_app.backends.dobot.robot import DobotCR5Robot, ExecutionStopped
+from robot_app.backends.dobot.protocol import AlarmIds, Feedback, ProtocolError, RobotMode
+from robot_app.backends.dobot.robot import ControllerStatus, DobotCR5Robot, ExecutionStopped
 
 __all__ = [
     "AG95GripperConfig",
+    "AlarmIds",
+    "ControllerStatus",
     "DigitalGripperConfig",
     "DobotAG95Gripper",
     "DobotCR5Robot",

@@ -13,6 +13,7 @@ Example YAML for a V4 controller streaming ServoJ::
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -28,7 +29,11 @@ def _check_port(value: int, key: str) -> None:
 
 
 def _check_positive(value: float, key: str) -> None:
-    check(value > 0, key, f"must be > 0, got {value}")
+    check(math.isfinite(value) and value > 0, key, f"must be finite and > 0, got {value}")
+
+
+def _check_non_negative(value: float, key: str) -> None:
+    check(math.isfinite(value) and value >= 0, key, f"must be finite and >= 0, got {value}")
 
 
 @dataclass(frozen=True)
@@ -43,6 +48,9 @@ class DobotConfig:
         motion_port: V3 motion port (30003); unused for V4.
         feedback_port: 8 ms feedback port (30004).
         connect_timeout_s: per-socket connect timeout, also the wait for the first feedback packet [s].
+        connect_retry_window_s: connect() retries (bounded exponential backoff, 0.05 s to 1 s) for this
+            long while a port refuses, closes or does not answer its first round trip, e.g. while the
+            controller still holds the previous session's client slot [s].
         reply_timeout_s: wait for one command reply [s]; a late reply breaks the link (RobotTimeout).
         feedback_timeout_s: the feed is stale (RobotConnectionError) after this long without a packet [s].
         enable_timeout_s: wait for the arm to report ENABLE after EnableRobot() [s].
@@ -52,6 +60,9 @@ class DobotConfig:
         servoj_t_s: ServoJ ``t`` (time to reach each point) [s]; null = ``servo_period_s``.
         servoj_aheadtime: ServoJ look-ahead (20..100, the controller's D-like term).
         servoj_gain: ServoJ gain (200..1000, the controller's P-like term).
+        servoj_max_lag_s: streaming is paced by the wall clock; a point that would go out more than
+            this late (e.g. after a slow reply) ends execute() with RobotTimeout instead of a burst;
+            smaller delays shift the rest of the stream, so no point is ever sent back to back [s].
         speed_factor_percent: global speed ratio sent on connect (1..100; scales MovJ, not ServoJ).
         movj_waypoint_period_s: "movj": one waypoint per this much trajectory time (at most 60,
             the controller queue is 64 deep) [s].
@@ -60,6 +71,8 @@ class DobotConfig:
         completion_timeout_margin_s: default execute() timeout = trajectory duration + this [s].
         enable_on_connect: send EnableRobot() (and wait for ENABLE) on connect.
         clear_error_on_connect: send ClearError() on connect, before enabling.
+        estop_alarm_ids: GetErrorID() controller alarm ids that mean "emergency stop pressed"
+            (1537 in Dobot's TCP-IP-Python-V4 alarm example; check the controller's alarm list).
     """
 
     host: str
@@ -68,6 +81,7 @@ class DobotConfig:
     motion_port: int = 30003
     feedback_port: int = 30004
     connect_timeout_s: float = 2.0
+    connect_retry_window_s: float = 5.0
     reply_timeout_s: float = 2.0
     feedback_timeout_s: float = 0.5
     enable_timeout_s: float = 10.0
@@ -76,6 +90,7 @@ class DobotConfig:
     servoj_t_s: float | None = None
     servoj_aheadtime: float = 50.0
     servoj_gain: float = 500.0
+    servoj_max_lag_s: float = 0.1
     speed_factor_percent: int = 20
     movj_waypoint_period_s: float = 0.5
     start_tolerance_rad: float = 0.01
@@ -83,6 +98,7 @@ class DobotConfig:
     completion_timeout_margin_s: float = 3.0
     enable_on_connect: bool = True
     clear_error_on_connect: bool = False
+    estop_alarm_ids: tuple[int, ...] = (1537,)
 
     def __post_init__(self) -> None:
         check(bool(self.host.strip()), "host", "must not be empty")
@@ -91,15 +107,17 @@ class DobotConfig:
         _check_port(self.feedback_port, "feedback_port")
         for key in (
             "connect_timeout_s",
+            "connect_retry_window_s",
             "reply_timeout_s",
             "feedback_timeout_s",
             "enable_timeout_s",
             "movj_waypoint_period_s",
             "start_tolerance_rad",
             "settle_tolerance_rad",
+            "servoj_max_lag_s",
         ):
             _check_positive(getattr(self, key), key)
-        check(self.completion_timeout_margin_s >= 0, "completion_timeout_margin_s", "must be >= 0")
+        _check_non_negative(self.completion_timeout_margin_s, "completion_timeout_margin_s")
         # V4 accepts ServoJ t >= 0.004 s from firmware 4.6.0 (0.02 before); V3 needs >= 0.02 s.
         check(
             0.004 <= self.servo_period_s <= 1.0, "servo_period_s", f"must be in [0.004, 1], got {self.servo_period_s}"
@@ -119,6 +137,7 @@ class DobotConfig:
             "speed_factor_percent",
             f"must be in 1..100, got {self.speed_factor_percent}",
         )
+        check(self.servoj_max_lag_s <= 10.0, "servoj_max_lag_s", f"must be <= 10 s, got {self.servoj_max_lag_s}")
 
     @property
     def servoj_time_s(self) -> float:
@@ -138,7 +157,8 @@ class AG95GripperConfig:
         max_width_m: opening at position 1000 [m].
         poll_period_s: register polling period while waiting [s].
         init_timeout_s: wait for the initialisation (a full finger stroke) to finish [s].
-        tool_power_settle_s: pause after SetToolPower(1) before talking to the gripper [s].
+        tool_power_settle_s: pause after SetToolPower(1) before talking to the gripper [s] (at least
+            the 4 ms the controller needs between tool-port commands is always kept).
         position_tolerance_permille: "reached" means within this of the target (0..1000 scale).
     """
 
@@ -160,7 +180,7 @@ class AG95GripperConfig:
         _check_positive(self.max_width_m, "max_width_m")
         _check_positive(self.poll_period_s, "poll_period_s")
         _check_positive(self.init_timeout_s, "init_timeout_s")
-        check(self.tool_power_settle_s >= 0, "tool_power_settle_s", "must be >= 0")
+        _check_non_negative(self.tool_power_settle_s, "tool_power_settle_s")
         check(
             0 <= self.position_tolerance_permille <= 1000,
             "position_tolerance_permille",
@@ -207,13 +227,13 @@ class DigitalGripperConfig:
             check(1 <= self.open_output <= 2, "open_output", f"must be a tool DO index 1 or 2, got {self.open_output}")
             check(self.open_output != self.close_output, "open_output", "must differ from close_output")
         check(self.level in (0, 1), "level", f"must be 0 or 1, got {self.level}")
-        check(self.settle_s >= 0, "settle_s", "must be >= 0")
+        _check_non_negative(self.settle_s, "settle_s")
         if self.object_input is not None:
             check(
                 1 <= self.object_input <= 2, "object_input", f"must be a tool DI index 1 or 2, got {self.object_input}"
             )
         check(self.object_level in (0, 1), "object_level", f"must be 0 or 1, got {self.object_level}")
-        check(self.open_width_m > 0, "open_width_m", f"must be > 0, got {self.open_width_m}")
+        _check_positive(self.open_width_m, "open_width_m")
         check(
             0 <= self.closed_width_m < self.open_width_m,
             "closed_width_m",

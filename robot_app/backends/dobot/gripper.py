@@ -68,6 +68,7 @@ class GripState(enum.IntEnum):
 
 _INIT_COMMAND = 0xA5
 _FULL_SCALE = 1000
+_TOOL_COMMAND_GAP_S = 0.004  # the controller needs >= 4 ms between tool-port commands (robot-stack.md 3)
 
 
 def _require_robot(robot: ToolCommander) -> None:
@@ -78,12 +79,14 @@ def _require_robot(robot: ToolCommander) -> None:
 class DobotAG95Gripper(Gripper):
     """AG-95 over the tool RS-485 (Modbus RTU via the controller), DH register map.
 
-    ``connect()`` configures the tool port (V4: ``SetToolMode(1,0)``, ``SetToolPower(1)``,
-    ``SetTool485(baud,"N",1)``; V3: ``SetTerminal485(baud,8,N,1)``), opens the Modbus master
-    (V4 ``ModbusRTUCreate(id,baud,"N",8,1)``; V3 ``ModbusCreate("127.0.0.1",60000,id,1)``,
-    the controller's transparent tool port), sets force and speed, and initialises the
-    gripper unless it already reports initialised.  Any failed command or a wait past its
-    timeout raises GripperError.
+    ``connect()`` sets the tool port up in the documented order (robot-stack.md section 3), at
+    least 4 ms between the tool commands: ``SetToolMode(1,0)`` (RS-485), ``SetToolPower(1)``
+    (the gripper gets no power otherwise and the bus stays silent), the line settings (V4
+    ``SetTool485(baud,"N",1)``; V3 ``SetTerminal485(baud,8,"N",1)``), then the Modbus master
+    (V4 ``ModbusRTUCreate(id,baud,"N",8,1)``; V3 ``ModbusCreate("127.0.0.1",60000,id,1)``, the
+    controller's transparent tool port).  It sets force and speed and initialises the gripper
+    unless it already reports initialised.  Any failed command or a wait past its timeout
+    raises GripperError.
     """
 
     def __init__(self, robot: ToolCommander, config: AG95GripperConfig) -> None:
@@ -106,16 +109,17 @@ class DobotAG95Gripper(Gripper):
             raise DeviceNotConnectedError("DobotAG95Gripper is already connected")
         _require_robot(self.robot)
         cfg = self.config
+        self._send(format_command("SetToolMode", 1, 0))
+        time.sleep(_TOOL_COMMAND_GAP_S)
+        self._send(format_command("SetToolPower", 1))
+        time.sleep(max(cfg.tool_power_settle_s, _TOOL_COMMAND_GAP_S))
         if self.robot.protocol == "v4":
-            self._send(format_command("SetToolMode", 1, 0))
-            self._send(format_command("SetToolPower", 1))
-            time.sleep(cfg.tool_power_settle_s)
-            self._send(format_command("SetTool485", cfg.baud, '"N"', 1))
+            self._send(format_command("SetTool485", cfg.baud, "N", 1))
             # Pass parity explicitly: ModbusRTUCreate defaults to even parity, the DH gripper is 8N1.
-            reply = self._send(format_command("ModbusRTUCreate", cfg.slave_id, cfg.baud, '"N"', 8, 1))
+            reply = self._send(format_command("ModbusRTUCreate", cfg.slave_id, cfg.baud, "N", 8, 1))
         else:
             self._send(format_command("SetTerminal485", cfg.baud, 8, "N", 1))
-            reply = self._send(format_command("ModbusCreate", '"127.0.0.1"', 60000, cfg.slave_id, 1))
+            reply = self._send(format_command("ModbusCreate", "127.0.0.1", 60000, cfg.slave_id, 1))
         try:
             (index,) = reply.ints()
         except (ValueError, RobotError) as exc:

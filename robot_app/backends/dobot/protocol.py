@@ -5,14 +5,19 @@ Pure functions, no sockets.  This is the unit boundary: callers pass and get SI 
 
 * A request is ASCII ``Name(p1,...)``; a reply is ``ErrorID,{v1,...},Name(p1,...);``.
   Replies are framed on ``;`` (:class:`ReplyFramer`), never on recv boundaries.
-* A non-zero ErrorID becomes a typed fault (:func:`error_for_code`).
+* A non-zero ErrorID becomes a typed fault (:func:`error_for_code`); what the controller says
+  about its state (robot mode, ``GetErrorID()`` alarm ids, feedback status bytes) is turned into
+  the fault it means by :func:`classify_fault`.
 * The feedback port sends 1440-byte little-endian packets (:func:`parse_feedback`,
   :func:`build_feedback`); offsets follow the V4 guide ch. 3 / ``dobot_api.py``.
+  :class:`FeedbackFramer` cuts a byte stream into validated packets and resynchronises on
+  misaligned or spliced data.
 """
 
 from __future__ import annotations
 
 import enum
+import json
 import math
 import struct
 from collections import deque
@@ -35,20 +40,27 @@ from robot_app.backends.dobot.config import ProtocolVersion
 __all__ = [
     "FEEDBACK_PACKET_SIZE",
     "FEEDBACK_TEST_VALUE",
+    "AlarmIds",
     "Feedback",
+    "FeedbackFramer",
     "ProtocolError",
     "ProtocolVersion",
     "Reply",
     "ReplyFramer",
     "RobotMode",
     "build_feedback",
+    "classify_fault",
     "describe_error",
     "error_for_code",
     "format_command",
+    "get_pose_command",
     "mode_fault",
     "movj_joint_command",
+    "parse_error_ids",
     "parse_feedback",
+    "parse_pose",
     "parse_reply",
+    "positive_kin_command",
     "servoj_command",
     "stop_command",
     "tool_do_command",
@@ -92,14 +104,17 @@ def _fmt(value: object) -> str:
     if isinstance(value, (list, tuple, np.ndarray)):
         return "{" + ",".join(_fmt(v) for v in value) + "}"
     if isinstance(value, str):
-        return value
+        if not (value.isascii() and value.isprintable()) or any(c in value for c in '"(){},;'):
+            raise ValueError(f"cannot send {value!r} as a string parameter")
+        return f'"{value}"'
     raise TypeError(f"cannot format {type(value).__name__} as a command parameter")
 
 
 def format_command(name: str, *args: object, **kwargs: object) -> str:
-    """``Name(a1,...,k=v,...)``: numbers up to 6 decimals, sequences as ``{...}``, strings verbatim.
+    """``Name(a1,...,k=v,...)``: numbers up to 6 decimals, sequences as ``{...}``, strings in double quotes.
 
-    Strings are not quoted: pass ``'"N"'`` where the controller wants a quoted string.
+    Strings go out quoted, as both guides show them (``SetHoldRegs(0,259,1,{500},"U16")``,
+    ``SetTool485(115200,"N",1)``, ``ModbusCreate("127.0.0.1",60000,1,1)``).
     """
     if not name.isidentifier():
         raise ValueError(f"invalid command name {name!r}")
@@ -139,6 +154,22 @@ def movj_joint_command(q_rad: NDArray[np.float64], protocol: ProtocolVersion) ->
 def stop_command(protocol: ProtocolVersion) -> str:
     """Stop motion and flush the queue: V4 ``Stop()``, V3 ``ResetRobot()``."""
     return "Stop()" if protocol == "v4" else "ResetRobot()"
+
+
+def get_pose_command(protocol: ProtocolVersion) -> str:
+    """The controller's pose of the bare flange (tool 0) in the base frame (user 0), ``GetPose``."""
+    return "GetPose(user=0,tool=0)" if protocol == "v4" else "GetPose(0,0)"
+
+
+def positive_kin_command(q_rad: NDArray[np.float64], protocol: ProtocolVersion) -> str:
+    """The controller's forward kinematics of the flange (tool 0, user 0) at ``q_rad`` (6,) [rad]; no motion.
+
+    V4: ``PositiveKin(j1..j6,user=0,tool=0)``; V3: ``PositiveSolution(j1..j6,0,0)``.
+    """
+    q = _joints_deg(q_rad)
+    if protocol == "v4":
+        return format_command("PositiveKin", *q, user=0, tool=0)
+    return format_command("PositiveSolution", *q, 0, 0)
 
 
 def tool_do_command(index: int, level: int, *, queued: bool, protocol: ProtocolVersion) -> str:
@@ -258,6 +289,59 @@ class ReplyFramer:
         return self._replies.popleft() if self._replies else None
 
 
+def parse_pose(reply: Reply) -> NDArray[np.float64]:
+    """(6,) pose from a ``GetPose`` / ``PositiveKin`` reply: x, y, z [m], rx, ry, rz [rad] (fixed-axis XYZ)."""
+    values = np.array(reply.floats(), dtype=np.float64)
+    if values.shape != (6,) or not np.all(np.isfinite(values)):
+        raise ProtocolError(f"reply to {reply.echo!r} is not a finite 6-value pose: {reply.values}")
+    return _tcp_to_si(values)
+
+
+@dataclass(frozen=True)
+class AlarmIds:
+    """``GetErrorID()``: the controller's alarm ids and each joint servo's.
+
+    Attributes:
+        controller: controller and algorithm alarm ids (empty when none).
+        servo: one tuple of alarm ids per joint (empty tuple when the reply has no servo lists).
+    """
+
+    controller: tuple[int, ...]
+    servo: tuple[tuple[int, ...], ...] = ()
+
+    @property
+    def any(self) -> bool:
+        return bool(self.controller) or any(self.servo)
+
+
+def parse_error_ids(reply: Reply) -> AlarmIds:
+    """Parse ``{[[id,...],[id],...,[id]]}`` (controller list, then one list per joint servo).
+
+    A flat ``{[id,...]}`` is read as the controller list alone; ``{}`` means no alarm.
+
+    Raises:
+        ProtocolError: anything else.
+    """
+    text = ",".join(reply.values).strip()
+    if not text:
+        return AlarmIds(())
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError:
+        raise ProtocolError(f"GetErrorID reply is not a list of id lists: {text!r}") from None
+
+    def ids(group: object) -> tuple[int, ...]:
+        if not isinstance(group, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in group):
+            raise ProtocolError(f"GetErrorID reply is not a list of id lists: {text!r}")
+        return tuple(group)
+
+    if not isinstance(data, list):
+        raise ProtocolError(f"GetErrorID reply is not a list of id lists: {text!r}")
+    if all(isinstance(g, list) for g in data) and data:
+        return AlarmIds(ids(data[0]), tuple(ids(g) for g in data[1:]))
+    return AlarmIds(ids(data))
+
+
 # --- error codes --------------------------------------------------------------------------
 _FIXED_ERRORS = {
     -1: "failed (or the 64-deep command queue is full)",
@@ -294,6 +378,45 @@ def error_for_code(command: str, code: int) -> RobotError:
     if code == -4:
         return RobotPowerOff(message)
     return RobotCommandError(command, code, describe_error(code))
+
+
+def classify_fault(
+    mode: int,
+    protocol: ProtocolVersion,
+    *,
+    alarms: AlarmIds | None,
+    estop_alarm_ids: tuple[int, ...],
+    error_status: bool = False,
+    collision_flag: bool = False,
+    reply_codes: tuple[int, ...] = (),
+) -> RobotError | None:
+    """The fault the controller's own state shows, most specific first, else None.
+
+    1. an e-stop alarm id in ``GetErrorID()`` (``estop_alarm_ids``): RobotEStop, whatever
+       single reply codes say (a latched e-stop may answer ``Stop()`` with 0);
+    2. the robot mode (alarm, V4 collision, V4 power-off; :func:`mode_fault`), or the feedback's
+       ErrorStatus byte: an alarm;
+    3. what the other replies of the same diagnosis said: -3 (e-stop) turns an alarm into an
+       e-stop, -4 (power off) an alarm or a disabled V3 arm (V3 has no power-off mode) into a
+       power-off.
+
+    ``alarms`` (None when ``GetErrorID()`` could not be read) are named in the message.
+    """
+    ids = "" if alarms is None or not alarms.any else f" (alarm ids: controller {list(alarms.controller)}, " \
+        f"servos {[list(s) for s in alarms.servo]})"
+    if alarms is not None and set(alarms.controller) & set(estop_alarm_ids):
+        return RobotEStop(f"emergency stop: the controller reports e-stop alarm id(s) "
+                          f"{sorted(set(alarms.controller) & set(estop_alarm_ids))}, robot mode {mode}{ids}")
+    fault = mode_fault(mode, protocol, collision_flag=collision_flag)
+    if fault is None and error_status:
+        fault = RobotAlarm(f"robot mode {mode} with the ErrorStatus flag set: the controller is in alarm")
+    if -3 in reply_codes and (fault is None or isinstance(fault, RobotAlarm)):
+        return RobotEStop(f"emergency stop: robot mode {mode} and commands rejected with ErrorID -3{ids}")
+    if -4 in reply_codes and (isinstance(fault, RobotAlarm) or (fault is None and mode == RobotMode.DISABLED)):
+        return RobotPowerOff(f"the arm is powered off: robot mode {mode} and commands rejected with ErrorID -4{ids}")
+    if fault is not None and ids:
+        return type(fault)(f"{fault}{ids}")
+    return fault
 
 
 def mode_fault(mode: int, protocol: ProtocolVersion, *, collision_flag: bool = False) -> RobotError | None:
@@ -368,12 +491,33 @@ def _tcp_to_si(vec: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.concatenate([vec[:3] / 1000.0, np.radians(vec[3:])])
 
 
+_ROBOT_MODES = frozenset(int(m) for m in RobotMode)
+_LEN_BYTES = struct.pack("<H", FEEDBACK_PACKET_SIZE)
+_TEST_VALUE_BYTES = struct.pack("<Q", FEEDBACK_TEST_VALUE)
+# Every field the driver reads lies below this offset; a packet start after it cannot be seen
+# inside one packet, but it also cannot have overwritten anything that is decoded.
+_HEADER_END = _OFF_TEST_VALUE + len(_TEST_VALUE_BYTES)
+
+
+def _packet_start(data: bytes | bytearray, begin: int) -> int:
+    """Offset >= ``begin`` of the first packet header (``len`` field + TestValue 48 bytes on), or -1."""
+    at = begin + _OFF_TEST_VALUE
+    while (at := data.find(_TEST_VALUE_BYTES, at)) >= 0:
+        start = at - _OFF_TEST_VALUE
+        if data[start : start + len(_LEN_BYTES)] == _LEN_BYTES:
+            return start
+        at += 1
+    return -1
+
+
 def parse_feedback(packet: bytes, protocol: ProtocolVersion) -> Feedback:
     """Decode one 1440-byte feedback packet.
 
     Raises:
-        ProtocolError: wrong size, ``len`` field != 1440, or TestValue != 0x0123456789ABCDEF
-            (the stream is misaligned or not a Dobot feed).
+        ProtocolError: wrong size, ``len`` field != 1440, TestValue != 0x0123456789ABCDEF (the
+            stream is misaligned or not a Dobot feed), the header of another packet inside this
+            one (a packet cut short and spliced onto the next), a robot mode outside 1..11, or
+            non-finite joints / TCP pose.
     """
     if len(packet) != FEEDBACK_PACKET_SIZE:
         raise ProtocolError(f"feedback packet is {len(packet)} bytes, expected {FEEDBACK_PACKET_SIZE}")
@@ -383,11 +527,17 @@ def parse_feedback(packet: bytes, protocol: ProtocolVersion) -> Feedback:
     (test_value,) = struct.unpack_from("<Q", packet, _OFF_TEST_VALUE)
     if test_value != FEEDBACK_TEST_VALUE:
         raise ProtocolError(f"feedback TestValue is {test_value:#018x}, expected {FEEDBACK_TEST_VALUE:#018x}")
+    if (inner := _packet_start(packet, 1)) >= 0:
+        raise ProtocolError(f"feedback packet holds the start of another packet at byte {inner}: spliced stream")
     di, do, mode, stamp = struct.unpack_from("<4Q", packet, _OFF_DI)
+    if mode not in _ROBOT_MODES:
+        raise ProtocolError(f"feedback robot mode {mode} is not a RobotMode (1..11)")
     (speed_scaling,) = struct.unpack_from("<d", packet, _OFF_SPEED_SCALING)
     q_deg = np.frombuffer(packet, "<f8", 6, _OFF_Q_ACTUAL)
     qd_deg = np.frombuffer(packet, "<f8", 6, _OFF_QD_ACTUAL)
     tool = np.frombuffer(packet, "<f8", 6, _OFF_TOOL_VECTOR_ACTUAL)
+    if not (np.all(np.isfinite(q_deg)) and np.all(np.isfinite(qd_deg)) and np.all(np.isfinite(tool))):
+        raise ProtocolError("feedback joints or TCP pose are not finite")
     v4 = protocol == "v4"
     return Feedback(
         mode=int(mode),
@@ -404,6 +554,63 @@ def parse_feedback(packet: bytes, protocol: ProtocolVersion) -> Feedback:
         collision=v4 and packet[_OFF_COLLISION_STATE] != 0,
         current_command_id=struct.unpack_from("<Q", packet, _OFF_CURRENT_COMMAND_ID)[0] if v4 else None,
     )
+
+
+@dataclass
+class FeedbackFramer:
+    """Cut the feedback byte stream into validated packets, resynchronising on bad data.
+
+    ``feed(data)`` returns the packets completed by ``data``, in order.  A packet that fails
+    :func:`parse_feedback` or whose time stamp goes backwards is dropped and counted, and the
+    framer restarts at the next packet header in the buffer; bytes before a header are skipped.
+    So a misaligned, spliced or corrupt stretch costs packets, never a bad state.
+
+    Attributes:
+        protocol: controller protocol of the stream.
+        rejected: packets (or skipped stretches) dropped so far.
+        last_reject: why the latest one was dropped.
+    """
+
+    protocol: ProtocolVersion
+    rejected: int = 0
+    last_reject: str = ""
+    _buffer: bytearray = field(default_factory=bytearray)
+    _last_stamp_ms: int | None = None
+
+    def _reject(self, reason: str) -> None:
+        self.rejected += 1
+        self.last_reject = reason
+
+    def feed(self, data: bytes) -> list[Feedback]:
+        buf = self._buffer
+        buf.extend(data)
+        packets: list[Feedback] = []
+        while True:
+            start = _packet_start(buf, 0)
+            if start < 0:
+                keep = _HEADER_END - 1  # a header may straddle the end of what has arrived
+                if len(buf) > keep:
+                    self._reject(f"{len(buf) - keep} bytes without a packet header")
+                    del buf[: len(buf) - keep]
+                return packets
+            if start > 0:
+                self._reject(f"misaligned stream: skipped {start} bytes to the next packet header")
+                del buf[:start]
+                continue
+            if len(buf) < FEEDBACK_PACKET_SIZE:
+                return packets
+            try:
+                fb = parse_feedback(bytes(buf[:FEEDBACK_PACKET_SIZE]), self.protocol)
+            except ProtocolError as exc:
+                self._reject(str(exc))
+                del buf[: max(1, _packet_start(buf, 1))]
+                continue
+            del buf[:FEEDBACK_PACKET_SIZE]
+            if self._last_stamp_ms is not None and fb.timestamp_ms < self._last_stamp_ms:
+                self._reject(f"feedback time stamp went back from {self._last_stamp_ms} to {fb.timestamp_ms} ms")
+                continue
+            self._last_stamp_ms = fb.timestamp_ms
+            packets.append(fb)
 
 
 def build_feedback(fb: Feedback, protocol: ProtocolVersion) -> bytes:

@@ -18,6 +18,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,6 +26,7 @@ from numpy.typing import NDArray
 from robot_app.backends.base import (
     DeviceNotConnectedError,
     Robot,
+    RobotConnectionError,
     RobotError,
     RobotEStop,
     RobotPowerOff,
@@ -33,41 +35,70 @@ from robot_app.backends.base import (
 )
 from robot_app.backends.dobot.config import DobotConfig
 from robot_app.backends.dobot.protocol import (
+    AlarmIds,
     Feedback,
     ProtocolError,
     ProtocolVersion,
     Reply,
     RobotMode,
+    classify_fault,
     format_command,
+    get_pose_command,
     mode_fault,
     movj_joint_command,
+    parse_error_ids,
+    parse_pose,
+    positive_kin_command,
     servoj_command,
     stop_command,
 )
 from robot_app.backends.dobot.transport import CommandChannel, FeedbackReader, open_socket
 from robot_app.trajectory import Trajectory
 
-__all__ = ["DobotCR5Robot", "ExecutionStopped"]
+__all__ = ["ControllerStatus", "DobotCR5Robot", "ExecutionStopped"]
 
 log = logging.getLogger(__name__)
 
 # The controller queues at most 64 commands; keep a margin for I/O commands queued by others.
 _MAX_MOVJ_WAYPOINTS = 60
 _DOF = 6
+# connect() retries: the first pause, doubled after each failed attempt up to the cap [s].
+_RETRY_FIRST_S = 0.05
+_RETRY_CAP_S = 1.0
 
 
 class ExecutionStopped(RobotError):
     """stop() was called while execute() was running; the arm was told to stop."""
 
 
+@dataclass(frozen=True)
+class ControllerStatus:
+    """What the controller says about itself (:meth:`DobotCR5Robot.diagnose`).
+
+    Attributes:
+        mode: ``RobotMode()`` (the feedback's mode when that query failed).
+        alarms: ``GetErrorID()`` ids, or None when the query failed.
+        feedback: the latest valid feedback packet.
+        fault: the fault all of it shows (``protocol.classify_fault``), or None.
+    """
+
+    mode: int
+    alarms: AlarmIds | None
+    feedback: Feedback
+    fault: RobotError | None
+
+
 class DobotCR5Robot(Robot):
     """A Dobot CR5 driven over the TCP/IP protocol.
 
-    ``connect()`` opens the sockets, waits for the first feedback packet and, as configured,
-    clears errors, enables the arm and sets the speed factor.  ``execute()`` streams ServoJ or
-    queues MovJ waypoints and blocks until the arm rests at the goal; any fault on the way
-    (alarm, collision, e-stop, power-off, a dropped link, a timeout, ``stop()``) sends a
-    best-effort Stop and raises the matching ``RobotError``.  Nothing reconnects by itself.
+    ``connect()`` opens every port and proves each with a round trip (retrying with a bounded
+    backoff while the controller still holds an old session), stops and clears whatever motion
+    a previous session left queued, logs where the arm is, and then, as configured, clears
+    errors, enables the arm and sets the speed factor.  ``execute()`` streams ServoJ (paced by
+    the wall clock) or queues MovJ waypoints and blocks until the arm rests at the goal; any
+    fault on the way (alarm, collision, e-stop, power-off, a dropped link, a timeout, a stalled
+    stream, ``stop()``) sends a best-effort Stop and raises the matching ``RobotError``, typed
+    from what the controller reports about its state.  Nothing reconnects by itself.
 
     Thread safety: ``stop()`` may be called from another thread during ``execute()``; the
     tool-flange grippers share the dashboard channel through :meth:`command`.
@@ -89,17 +120,63 @@ class DobotCR5Robot(Robot):
     def is_connected(self) -> bool:
         return self._dashboard is not None
 
+    @property
+    def link_ok(self) -> bool:
+        """Connected, no command channel broken and the feedback thread alive."""
+        dashboard, motion, reader = self._dashboard, self._motion, self._reader
+        if dashboard is None or motion is None or reader is None:
+            return False
+        return not dashboard.broken and not motion.broken and reader.alive
+
     def connect(self) -> None:
-        """Open dashboard, (V3) motion and feedback sockets, then clear/enable/speed as configured.
+        """Open and prove every port, stop leftover motion, then clear/enable/speed as configured.
+
+        A robot whose link broke (a reply timeout, a dropped socket) may call connect() again:
+        every socket is closed first.
 
         Raises:
-            DeviceNotConnectedError: already connected.
-            RobotConnectionError: a socket cannot be opened or no valid feedback arrives in time.
+            DeviceNotConnectedError: already connected and the link is healthy.
+            RobotConnectionError: a port kept refusing, closing or not answering for
+                ``connect_retry_window_s``, or no valid feedback arrived.
             RobotError: ClearError/EnableRobot/SpeedFactor failed (typed by ErrorID).
             Everything opened is closed again before the error propagates.
         """
         if self.is_connected:
-            raise DeviceNotConnectedError("DobotCR5Robot is already connected")
+            if self.link_ok:
+                raise DeviceNotConnectedError("DobotCR5Robot is already connected")
+            log.info("reconnecting: closing the broken link first")
+            self.disconnect()
+        cfg = self.config
+        deadline = time.monotonic() + cfg.connect_retry_window_s
+        pause_s = _RETRY_FIRST_S
+        attempt = 1
+        while True:
+            try:
+                self._open_links()
+                break
+            except (RobotConnectionError, RobotTimeout) as exc:
+                left_s = deadline - time.monotonic()
+                if left_s <= 0:
+                    raise RobotConnectionError(
+                        f"cannot connect to the Dobot at {cfg.host} after {attempt} attempt(s) in "
+                        f"{cfg.connect_retry_window_s:.3g} s: {exc}"
+                    ) from exc
+                log.info("connect attempt %d failed (%s); retrying in %.2f s", attempt, exc, min(pause_s, left_s))
+                time.sleep(min(pause_s, left_s))
+                pause_s = min(2.0 * pause_s, _RETRY_CAP_S)
+                attempt += 1
+        try:
+            if cfg.clear_error_on_connect:
+                self.command("ClearError()")
+            if cfg.enable_on_connect:
+                self.enable()
+            self.set_speed_factor(cfg.speed_factor_percent)
+        except BaseException:
+            self.disconnect()
+            raise
+
+    def _open_links(self) -> None:
+        """One connect attempt: every port opened and proven, leftover motion stopped; closes all on failure."""
         cfg = self.config
         closers: list[Callable[[], None]] = []
         try:
@@ -109,6 +186,12 @@ class DobotCR5Robot(Robot):
                 cfg.reply_timeout_s,
             )
             closers.append(dashboard.close)
+            dashboard.request("RobotMode()")  # round trip: a held client slot accepts, then closes
+            # A dropped session may have left queued waypoints running: stop and flush them first
+            # (V3's Sync() on the motion port would otherwise wait for them).
+            stop_code = dashboard.request_raw(stop_command(cfg.protocol)).code
+            if stop_code != 0:
+                log.warning("%s on connect answered ErrorID %d", stop_command(cfg.protocol), stop_code)
             motion = dashboard
             if cfg.protocol == "v3":
                 motion = CommandChannel(
@@ -117,6 +200,7 @@ class DobotCR5Robot(Robot):
                     cfg.reply_timeout_s,
                 )
                 closers.append(motion.close)
+                motion.request("Sync()")  # round trip on the motion port (the queue is empty now)
             reader = FeedbackReader(
                 open_socket(cfg.host, cfg.feedback_port, cfg.connect_timeout_s, "feedback"),
                 cfg.protocol,
@@ -124,19 +208,21 @@ class DobotCR5Robot(Robot):
             )
             closers.append(reader.stop)
             reader.start()
-            reader.wait_next(cfg.connect_timeout_s)
-            self._dashboard, self._motion, self._reader = dashboard, motion, reader
-            if cfg.clear_error_on_connect:
-                dashboard.request("ClearError()")
-            if cfg.enable_on_connect:
-                self.enable()
-            self.set_speed_factor(cfg.speed_factor_percent)
+            fb = reader.wait_next(cfg.connect_timeout_s)
+            started = time.monotonic()
+            while fb.mode == RobotMode.RUNNING:  # the stop takes effect within a few packets
+                if time.monotonic() - started > cfg.enable_timeout_s:
+                    raise RobotTimeout(f"the arm still runs {cfg.enable_timeout_s:.3g} s after the connect-time stop")
+                fb = reader.wait_next(cfg.feedback_timeout_s)
         except BaseException:
-            self._dashboard = self._motion = self._reader = None
             for close in reversed(closers):
                 close()
             raise
-        log.info("connected to Dobot %s at %s (mode %d)", cfg.protocol, cfg.host, self.feedback().mode)
+        self._dashboard, self._motion, self._reader = dashboard, motion, reader
+        log.info(
+            "connected to Dobot %s at %s: mode %d, arm at q = %s deg",
+            cfg.protocol, cfg.host, fb.mode, np.round(np.degrees(fb.q_rad), 3).tolist(),
+        )
 
     def disconnect(self) -> None:
         """Close all sockets and stop the feedback thread (the arm stays enabled)."""
@@ -169,6 +255,11 @@ class DobotCR5Robot(Robot):
         _, _, reader = self._channels()
         return reader.latest()
 
+    def feedback_stats(self) -> tuple[int, int]:
+        """(valid feedback packets, rejected packets or stretches) since connect."""
+        _, _, reader = self._channels()
+        return reader.stats
+
     def joint_positions(self) -> NDArray[np.float64]:
         return self.feedback().q_rad.copy()
 
@@ -181,6 +272,46 @@ class DobotCR5Robot(Robot):
         return RobotState(
             q=fb.q_rad.copy(), mode=fb.mode, enabled=fb.enabled, error=fb.error or fb.mode == RobotMode.ERROR
         )
+
+    def controller_pose(self) -> NDArray[np.float64]:
+        """(6,) the controller's flange pose (tool 0) in the base frame (user 0), ``GetPose``:
+        x, y, z [m], rx, ry, rz [rad] (fixed-axis XYZ)."""
+        return parse_pose(self.command(get_pose_command(self.protocol)))
+
+    def controller_fk(self, q_rad: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(6,) the controller's own forward kinematics of the flange at ``q_rad`` (6,) [rad]
+        (``PositiveKin`` / ``PositiveSolution``, tool 0, user 0; nothing moves), as :meth:`controller_pose`."""
+        return parse_pose(self.command(positive_kin_command(q_rad, self.protocol)))
+
+    def diagnose(self, reply_codes: tuple[int, ...] = ()) -> ControllerStatus:
+        """Ask the controller what state it is in: ``RobotMode()``, ``GetErrorID()``, the feedback.
+
+        ``reply_codes``: ErrorIDs seen just before (e.g. the Stop reply), used as the weakest
+        evidence by ``protocol.classify_fault``.
+
+        Raises:
+            DeviceNotConnectedError, RobotConnectionError, RobotTimeout: the controller cannot be asked.
+        """
+        dashboard, _, reader = self._channels()
+        timeout_s = min(self.config.reply_timeout_s, 1.0)
+        fb = reader.latest()
+        mode_reply = dashboard.request_raw("RobotMode()", timeout_s)
+        errors_reply = dashboard.request_raw("GetErrorID()", timeout_s)
+        mode = fb.mode
+        if mode_reply.ok:
+            (mode,) = mode_reply.ints()
+        alarms = parse_error_ids(errors_reply) if errors_reply.ok else None
+        codes = tuple(c for c in (*reply_codes, mode_reply.code, errors_reply.code) if c != 0)
+        fault = classify_fault(
+            mode,
+            self.protocol,
+            alarms=alarms,
+            estop_alarm_ids=self.config.estop_alarm_ids,
+            error_status=fb.error,
+            collision_flag=fb.collision,
+            reply_codes=codes,
+        )
+        return ControllerStatus(mode, alarms, fb, fault)
 
     def enable(self) -> None:
         """EnableRobot() and wait (``enable_timeout_s``) until the arm reports ENABLE."""
@@ -221,7 +352,7 @@ class DobotCR5Robot(Robot):
         self._send_stop()
 
     def _send_stop(self) -> int | None:
-        """Best-effort stop; returns its ErrorID (which tells e-stop/power-off apart) or None."""
+        """Best-effort stop; returns its ErrorID (evidence for :meth:`diagnose`) or None."""
         dashboard = self._dashboard
         if dashboard is None:
             return None
@@ -250,7 +381,7 @@ class DobotCR5Robot(Robot):
         fb = reader.latest()
         fault = self._state_fault(fb)
         if fault is not None:
-            raise fault
+            raise self._refined(fault, ())
         if fb.mode != RobotMode.ENABLE:
             raise RobotError(f"robot is not enabled and idle (mode {fb.mode}); cannot execute")
         offset = float(np.max(np.abs(trajectory.q_start - fb.q_rad)))
@@ -273,7 +404,8 @@ class DobotCR5Robot(Robot):
                     self._wait_command_done(last_id, trajectory.q_goal, deadline)
         except RobotError as exc:
             log.warning("execution failed (%s); stopping", exc)
-            refined = self._refined(exc, self._send_stop())
+            stop_code = self._send_stop()
+            refined = self._refined(exc, () if stop_code is None else (stop_code,))
             if refined is exc:
                 raise
             raise refined from exc
@@ -281,12 +413,25 @@ class DobotCR5Robot(Robot):
             self._send_stop()
             raise
 
-    def _refined(self, exc: RobotError, stop_code: int | None) -> RobotError:
-        # An e-stop or power loss first shows as an alarm mode; the Stop reply tells which it is.
-        if isinstance(exc, (RobotEStop, RobotPowerOff)) or stop_code not in (-3, -4):
+    def _refined(self, exc: RobotError, reply_codes: tuple[int, ...]) -> RobotError:
+        """The fault the controller's state shows behind ``exc`` (an alarm mode, a rejected command).
+
+        An alarm, a power loss and an e-stop look alike from one reply code or the mode alone;
+        :meth:`diagnose` decides.  Link faults, timeouts and stop() are returned unchanged, and so
+        is ``exc`` when the controller cannot be asked or shows nothing else.
+        """
+        if isinstance(exc, (RobotConnectionError, RobotTimeout, ExecutionStopped)) or not self.link_ok:
             return exc
-        kind = RobotEStop if stop_code == -3 else RobotPowerOff
-        return kind(f"{exc} (stop rejected with ErrorID {stop_code})")
+        # A command already rejected with -3 / -4 (RobotEStop / RobotPowerOff) is evidence too.
+        seen = (-3,) if isinstance(exc, RobotEStop) else (-4,) if isinstance(exc, RobotPowerOff) else ()
+        try:
+            fault = self.diagnose(reply_codes + seen).fault
+        except RobotError as diag_exc:
+            log.warning("could not ask the controller for its state: %s", diag_exc)
+            return exc
+        if fault is None:
+            return exc
+        return type(fault)(f"{fault} (first seen as: {exc})")
 
     def _state_fault(self, fb: Feedback) -> RobotError | None:
         """Alarm, collision or power-off shown by the feedback, else None."""
@@ -311,13 +456,30 @@ class DobotCR5Robot(Robot):
     def _stream_servoj(
         self, motion: CommandChannel, reader: FeedbackReader, trajectory: Trajectory, deadline: float
     ) -> None:
+        """One ServoJ per ``servo_period_s`` of wall-clock time, never a backlog.
+
+        Each point is due one period after the previous one was sent.  A point that is late
+        (a slow reply, a scheduling hiccup) goes out at once and the rest of the stream shifts by
+        the delay, so no two points leave back to back and none lies in the past; a point later
+        than ``servoj_max_lag_s`` ends the stream with RobotTimeout (the arm has stopped on its
+        last target by then, so resuming would jump).
+        """
         cfg = self.config
         points = _resample(trajectory, cfg.servo_period_s)
-        t0 = time.monotonic()
+        due = time.monotonic()
         for i, q in enumerate(points):
             self._check_running(reader, deadline, "ServoJ streaming")
+            late_s = time.monotonic() - due
+            if late_s > cfg.servoj_max_lag_s:
+                raise RobotTimeout(
+                    f"ServoJ streaming fell {late_s:.3f} s behind at point {i + 1}/{len(points)} "
+                    f"(servoj_max_lag_s {cfg.servoj_max_lag_s} s); stopped instead of sending a burst"
+                )
+            if late_s > 0:
+                due += late_s  # re-time the rest of the stream
             motion.request(servoj_command(q, cfg.servoj_time_s, cfg.servoj_aheadtime, cfg.servoj_gain, self.protocol))
-            pause_s = t0 + (i + 1) * cfg.servo_period_s - time.monotonic()
+            due += cfg.servo_period_s
+            pause_s = due - time.monotonic()
             if pause_s > 0:
                 time.sleep(pause_s)
 

@@ -15,13 +15,12 @@ import time
 
 from robot_app.backends.base import RobotConnectionError, RobotTimeout
 from robot_app.backends.dobot.protocol import (
-    FEEDBACK_PACKET_SIZE,
     Feedback,
+    FeedbackFramer,
     ProtocolVersion,
     Reply,
     ReplyFramer,
     error_for_code,
-    parse_feedback,
     parse_reply,
 )
 
@@ -124,17 +123,18 @@ class CommandChannel:
 
 
 class FeedbackReader:
-    """Reads the 1440-byte feedback stream in a thread and keeps the latest packet.
+    """Reads the 1440-byte feedback stream in a thread and keeps the latest valid packet.
 
-    The reader reads exactly one packet at a time (recv until 1440 bytes), validates it and
-    publishes it under a condition variable.  A closed stream, a bad packet or
-    ``timeout_s`` without a packet ends the thread; every later access raises that fault
-    as RobotConnectionError.
+    Received bytes go through a :class:`FeedbackFramer`: only packets that pass every check
+    (length, TestValue, no spliced header, robot mode, finite values, monotonic time stamp) are
+    published, under a condition variable; bad stretches are dropped and counted while the
+    framer resynchronises.  A closed stream, or ``timeout_s`` without a valid packet, ends the
+    thread; every later access raises that fault as RobotConnectionError.
     """
 
     def __init__(self, sock: socket.socket, protocol: ProtocolVersion, timeout_s: float) -> None:
         self._sock = sock
-        self._protocol = protocol
+        self._framer = FeedbackFramer(protocol)
         self.timeout_s = timeout_s
         self._cond = threading.Condition()
         self._latest: Feedback | None = None
@@ -147,35 +147,44 @@ class FeedbackReader:
     def start(self) -> None:
         self._thread.start()
 
-    def _recv_packet(self) -> bytes:
-        buf = bytearray()
-        while len(buf) < FEEDBACK_PACKET_SIZE:
-            chunk = self._sock.recv(FEEDBACK_PACKET_SIZE - len(buf))
-            if not chunk:
-                raise ConnectionResetError("the controller closed the feedback connection")
-            buf.extend(chunk)
-        return bytes(buf)
-
     def _run(self) -> None:
         self._sock.settimeout(self.timeout_s)
+        last_valid = time.monotonic()
         try:
             while True:
-                fb = parse_feedback(self._recv_packet(), self._protocol)
-                with self._cond:
-                    self._latest = fb
-                    self._received_at = time.monotonic()
-                    self._count += 1
-                    self._cond.notify_all()
-        except (OSError, RobotConnectionError) as exc:
-            if isinstance(exc, TimeoutError):
-                reason = f"no feedback packet for {self.timeout_s:.3g} s"
-            else:
-                reason = str(exc)
+                try:
+                    data = self._sock.recv(65536)
+                except TimeoutError:
+                    data = None
+                if data == b"":
+                    raise ConnectionResetError("the controller closed the feedback connection")
+                packets = self._framer.feed(data) if data else []
+                now = time.monotonic()
+                if packets:
+                    last_valid = now
+                    with self._cond:
+                        self._latest = packets[-1]
+                        self._received_at = now
+                        self._count += len(packets)
+                        self._cond.notify_all()
+                elif now - last_valid > self.timeout_s:
+                    raise TimeoutError(f"no valid feedback packet for {self.timeout_s:.3g} s{self._rejects()}")
+        except OSError as exc:
             with self._cond:
                 if not self._stopping:
-                    log.warning("feedback stream lost: %s", reason)
-                self._error = RobotConnectionError(f"feedback stream lost: {reason}")
+                    log.warning("feedback stream lost: %s", exc)
+                self._error = RobotConnectionError(f"feedback stream lost: {exc}")
                 self._cond.notify_all()
+
+    def _rejects(self) -> str:
+        rejected = self._framer.rejected
+        return f", {rejected} rejected (last: {self._framer.last_reject})" if rejected else ""
+
+    @property
+    def stats(self) -> tuple[int, int]:
+        """(valid packets published, packets or stretches rejected) since the reader started."""
+        with self._cond:
+            return self._count, self._framer.rejected
 
     def _checked_latest(self) -> Feedback:
         # Caller holds self._cond.
@@ -185,7 +194,7 @@ class FeedbackReader:
             raise RobotConnectionError("no feedback packet received yet")
         age_s = time.monotonic() - self._received_at
         if age_s > self.timeout_s:
-            raise RobotConnectionError(f"feedback is stale (last packet {age_s:.3f} s ago)")
+            raise RobotConnectionError(f"feedback stream lost: no valid packet for {age_s:.3f} s{self._rejects()}")
         return self._latest
 
     @property
