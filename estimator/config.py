@@ -1,8 +1,10 @@
 """Strict YAML -> dataclass loading shared by every package.
 
 Every config in the project is a (possibly nested) dataclass.  ``load_config`` reads a
-YAML file and builds the dataclass, rejecting unknown keys, missing required keys and
-values of the wrong type.  Range checks live in each dataclass' ``__post_init__`` and
+YAML file and builds the dataclass, rejecting unknown keys, missing required keys, values of
+the wrong type, NaN and infinite numbers (a field that means "no limit" by infinity says so
+with ``field(metadata=ALLOW_INF)``; NaN is never accepted), duplicate keys and files that are
+not UTF-8 text.  Range checks live in each dataclass' ``__post_init__`` and
 raise :class:`ConfigError` through :func:`check`; the loader then prefixes the file and
 the dotted key path, so every message says *where* the problem is::
 
@@ -16,6 +18,7 @@ Example:
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from pathlib import Path
@@ -25,7 +28,10 @@ import yaml
 
 T = TypeVar("T")
 
-__all__ = ["ConfigError", "check", "from_dict", "load_config", "load_yaml", "resolve_path", "to_dict"]
+__all__ = ["ALLOW_INF", "ConfigError", "check", "from_dict", "load_config", "load_yaml", "resolve_path", "to_dict"]
+
+# Field metadata of a float field (or list of floats) that may be +-inf, e.g. a distance without limit.
+ALLOW_INF = {"allow_inf": True}
 
 
 class ConfigError(ValueError):
@@ -45,15 +51,38 @@ def check(condition: bool, key: str, message: str) -> None:
         raise ConfigError(message, key=key)
 
 
+class _StrictLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last one)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        first_line: dict = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node, deep=deep)
+            try:
+                seen = key in first_line
+            except TypeError:  # an unhashable key: the base class reports it
+                break
+            if seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r} (first given on line {first_line[key] + 1})",
+                    key_node.start_mark)
+            first_line[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep=deep)
+
+
 def load_yaml(path: str | Path) -> Any:
-    """Read a YAML file; a missing file or a syntax error becomes a ConfigError."""
+    """Read a YAML file; a missing or binary file, a syntax error or a duplicate key becomes a ConfigError."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_bytes().decode("utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read file ({exc.strerror})", source=str(path)) from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"not a YAML text file (not UTF-8 at byte {exc.start})", source=str(path)) from None
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_StrictLoader)
     except yaml.YAMLError as exc:
         raise ConfigError(f"invalid YAML: {exc}", source=str(path)) from exc
 
@@ -86,7 +115,7 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
 
 
-def _convert(tp: Any, value: Any, key: str, source: str | None) -> Any:
+def _convert(tp: Any, value: Any, key: str, source: str | None, allow_inf: bool = False) -> Any:
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if tp is Any:
@@ -99,9 +128,13 @@ def _convert(tp: Any, value: Any, key: str, source: str | None) -> Any:
             if arg is type(None):
                 continue
             try:
-                return _convert(arg, value, key, source)
+                return _convert(arg, value, key, source, allow_inf)
             except ConfigError as exc:
-                errors.append(exc.reason)
+                errors.append(exc)
+        if len(errors) == 1 and errors[0].key != key:  # the one arm's error inside a list or dataclass
+            raise errors[0]
+        if len(errors) == 1:  # ``X | None``: the reason of X
+            raise ConfigError(errors[0].reason, source=source, key=key)
         raise ConfigError(f"expected {_type_name(tp)}, got {value!r}", source=source, key=key)
     if origin is typing.Literal:
         if value not in args:
@@ -117,19 +150,23 @@ def _convert(tp: Any, value: Any, key: str, source: str | None) -> Any:
                 raise ConfigError(
                     f"expected {len(args)} values, got {len(value)}", source=source, key=key
                 )
-            return tuple(_convert(a, v, _join(key, i), source) for i, (a, v) in enumerate(zip(args, value)))
+            return tuple(_convert(a, v, _join(key, i), source, allow_inf) for i, (a, v) in enumerate(zip(args, value)))
         item = args[0] if args else Any
-        out = [_convert(item, v, _join(key, i), source) for i, v in enumerate(value)]
+        out = [_convert(item, v, _join(key, i), source, allow_inf) for i, v in enumerate(value)]
         return tuple(out) if (origin is tuple or tp is tuple) else out
     if origin is dict or tp is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"expected a mapping, got {value!r}", source=source, key=key)
         kt, vt = args if args else (Any, Any)
-        return {_convert(kt, k, key, source): _convert(vt, v, _join(key, str(k)), source) for k, v in value.items()}
+        return {_convert(kt, k, key, source): _convert(vt, v, _join(key, str(k)), source, allow_inf)
+                for k, v in value.items()}
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"expected a number, got {value!r}", source=source, key=key)
-        return float(value)
+        value = float(value)
+        if math.isnan(value) or (math.isinf(value) and not allow_inf):
+            raise ConfigError(f"must be a finite number, got {value}", source=source, key=key)
+        return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"expected an integer, got {value!r}", source=source, key=key)
@@ -153,7 +190,8 @@ def from_dict(cls: type[T], data: Any, *, source: str | None = None, prefix: str
     """Build dataclass ``cls`` from a mapping, strictly.
 
     Raises:
-        ConfigError: unknown key, missing required key, wrong type, or a failed
+        ConfigError: unknown key, missing required key, wrong type, a NaN or infinite number
+            (infinity only where the field's metadata is ``ALLOW_INF``), or a failed
             ``__post_init__`` check; the message names ``source`` and the dotted key.
     """
     if not isinstance(data, dict):
@@ -170,7 +208,8 @@ def from_dict(cls: type[T], data: Any, *, source: str | None = None, prefix: str
     kwargs = {}
     for name, field in fields.items():
         if name in data:
-            kwargs[name] = _convert(hints[name], data[name], _join(prefix, name), source)
+            kwargs[name] = _convert(hints[name], data[name], _join(prefix, name), source,
+                                    bool(field.metadata.get("allow_inf", False)))
         elif field.default is dataclasses.MISSING and field.default_factory is dataclasses.MISSING:
             raise ConfigError("missing required key", source=source, key=_join(prefix, name))
     try:

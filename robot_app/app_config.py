@@ -8,6 +8,7 @@ names the backend and the section of the same name holds its settings, e.g.::
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -93,6 +94,9 @@ class ObservationConfig:
         check(not self.use_aux or len(self.aux_offsets_m) > 0, "aux_offsets_m", "needs at least one candidate")
         for i, off in enumerate(self.aux_offsets_m):
             check(off[2] > 0.1, f"aux_offsets_m[{i}]", f"camera must be > 0.1 m above the table, got z={off[2]}")
+        up = np.asarray(self.image_up_base)
+        check(np.linalg.norm(up[:2]) > 1e-6 * max(1.0, float(np.linalg.norm(up))), "image_up_base",
+              f"needs a horizontal component (the reference view looks straight down), got {list(self.image_up_base)}")
 
 
 @dataclass(frozen=True)
@@ -182,7 +186,8 @@ class EstimatorSpec:
     Attributes:
         type: ``model_free`` (antipodal sampling on the observed clouds) or ``learned`` (a checkpoint).
         checkpoint: path of a crossgrasp checkpoint (``learned``), relative to the app config.
-        device: torch device for ``learned``.
+        device: torch device for ``learned``: ``cpu``, ``cuda``, ``cuda:N`` or ``mps`` (checked to exist
+            when the config loads).
         seed: seed of the estimator's sampling.
         max_grasps: candidates returned per cycle.
     """
@@ -195,6 +200,9 @@ class EstimatorSpec:
 
     def __post_init__(self) -> None:
         check(self.type != "learned" or self.checkpoint is not None, "checkpoint", "required when type is learned")
+        check(re.fullmatch(r"cpu|cuda(:\d+)?|mps", self.device) is not None, "device",
+              f"must be cpu, cuda, cuda:N or mps, got {self.device!r}")
+        check(self.seed >= 0, "seed", f"must be >= 0, got {self.seed}")
         check(self.max_grasps >= 1, "max_grasps", "must be >= 1")
 
 
@@ -263,6 +271,20 @@ class AppConfig:
         check(0.001 <= self.controller_period_s <= 0.1, "controller_period_s", "must be in [0.001, 0.1] s")
 
 
+def _check_device_exists(device: str, source: str) -> None:
+    """ConfigError unless the torch device (already checked for syntax) is present on this machine."""
+    import torch
+
+    if device.startswith("cuda"):
+        index = int(device.split(":")[1]) if ":" in device else 0
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if index >= count:
+            raise ConfigError(f"{device} is not available ({count} CUDA device(s) on this machine)", source=source,
+                              key="estimator.device")
+    elif device == "mps" and not torch.backends.mps.is_available():
+        raise ConfigError("mps is not available on this machine", source=source, key="estimator.device")
+
+
 def load_app_config(path: str | Path) -> AppConfig:
     """Load an app YAML; relative paths inside it are resolved against its folder."""
     path = Path(path)
@@ -280,6 +302,8 @@ def load_app_config(path: str | Path) -> AppConfig:
         estimator = EstimatorSpec(**{**estimator.__dict__, "checkpoint": resolve(estimator.checkpoint)})
         if not estimator.checkpoint.is_file():
             raise ConfigError(f"file not found: {estimator.checkpoint}", source=str(path), key="estimator.checkpoint")
+    if estimator.type == "learned":
+        _check_device_exists(estimator.device, str(path))
     from robot_app.backends.factory import parse_backend, parse_mock
 
     backends = {}

@@ -346,6 +346,10 @@ def generate_scene(
         if T is not None:
             ids.append(int(object_id))
             poses.append(T)
-    if len(ids) < wanted:
+    if config.num_objects is not None and len(ids) < config.num_objects:
+        # an explicit count the scene cannot hold is the user's to know; a Poisson draw is not
+        log.warning("scene seed %d (%s): num_objects is %d, but only %d could be placed (%d objects to draw from)",
+                    seed, config.layout, config.num_objects, len(ids), len(pool))
+    elif len(ids) < wanted:
         log.info("scene seed %d (%s): placed %d of %d objects", seed, config.layout, len(ids), wanted)
     return Scene(seed, config.layout, np.array(ids, dtype=np.int64), np.array(poses).reshape(len(ids), 4, 4))

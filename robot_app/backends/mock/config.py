@@ -85,6 +85,7 @@ class MockConfig:
     board: MockBoardConfig | None = None
 
     def __post_init__(self) -> None:
+        check(self.seed >= 0, "seed", f"must be >= 0, got {self.seed}")
         check(self.mount_error_m >= 0, "mount_error_m", "must be >= 0")
         check(self.mount_error_deg >= 0, "mount_error_deg", "must be >= 0")
         check(0 < self.friction_mu <= 2.0, "friction_mu", f"must be in (0, 2], got {self.friction_mu}")

@@ -1,0 +1,91 @@
+"""App configs that must fail at load, naming the file and the dotted key, before anything connects or moves."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import pytest
+import yaml
+
+from estimator.config import ConfigError
+from robot_app.app_config import load_app_config
+
+REPO = Path(__file__).resolve().parents[2]
+DEMO = REPO / "configs" / "app" / "mock_demo.yaml"
+
+
+def _demo(tmp_path: Path, text_changes: dict[str, str] | None = None, **changes) -> Path:
+    """configs/app/mock_demo.yaml with an absolute robot_config, top-level ``changes`` and raw YAML edits."""
+    data = yaml.safe_load(DEMO.read_text())
+    data["robot_config"] = str(REPO / "configs" / "robot" / "cr5.yaml")
+    data.update(changes)
+    text = yaml.safe_dump(data)
+    for old, new in (text_changes or {}).items():
+        text = text.replace(old, new)
+    path = tmp_path / "app.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("changes", "key"),
+    [
+        ({"workspace": {"center_base_m": [0.45, ".nan", 0.0]}}, "workspace.center_base_m[1]"),
+        ({"observation": {"aux_offsets_m": [[0.15, -0.25, 0.28], [0.1, 0.2, ".inf"]]}},
+         "observation.aux_offsets_m[1][2]"),
+        ({"drop_q_rad": [-1.2, ".nan", -1.8, -1.0, 1.5708, 0.0]}, "drop_q_rad[1]"),
+        ({"selection": {"min_score": ".nan"}}, "selection.min_score"),
+        ({"selection": {"min_score": "-.inf"}}, "selection.min_score"),
+        ({"safety": {"table_clearance_m": ".inf"}}, "safety.table_clearance_m"),
+    ],
+)
+def test_non_finite_numbers_fail_at_load(tmp_path, changes, key):
+    # YAML's .nan/.inf are written unquoted, as a user would type them
+    path = _demo(tmp_path, {f"'{v}'": v for v in (".nan", ".inf", "-.inf")}, **changes)
+    with pytest.raises(ConfigError) as err:
+        load_app_config(path)
+    assert str(err.value).startswith(f"{path}: {key}: must be a finite number"), str(err.value)
+
+
+@pytest.mark.parametrize("up", [[0.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+def test_a_degenerate_image_up_fails_at_load(tmp_path, up):
+    path = _demo(tmp_path, observation={"image_up_base": up})
+    with pytest.raises(ConfigError, match=r"observation\.image_up_base: needs a horizontal component"):
+        load_app_config(path)
+
+
+@pytest.mark.parametrize(("device", "reason"), [("bogus", "must be cpu, cuda, cuda:N or mps"),
+                                                ("cuda:7", "cuda:7 is not available")])
+def test_an_unusable_estimator_device_fails_at_load(tmp_path, device, reason):
+    checkpoint = tmp_path / "m.pt"
+    checkpoint.write_bytes(b"x")  # the device is checked first; the file is read when the run starts
+    path = _demo(tmp_path, estimator={"type": "learned", "checkpoint": str(checkpoint), "device": device})
+    with pytest.raises(ConfigError) as err:
+        load_app_config(path)
+    assert str(err.value).startswith(f"{path}: estimator.device: {reason}")
+
+
+def test_negative_seeds_fail_at_load(tmp_path):
+    data = yaml.safe_load(DEMO.read_text())
+    with pytest.raises(ConfigError, match=r"mock\.seed: must be >= 0, got -1"):
+        load_app_config(_demo(tmp_path, mock={**data["mock"], "seed": -1}))
+    with pytest.raises(ConfigError, match=r"estimator\.seed: must be >= 0, got -3"):
+        load_app_config(_demo(tmp_path, estimator={"type": "model_free", "seed": -3}))
+
+
+def test_duplicate_keys_fail_at_load(tmp_path):
+    path = _demo(tmp_path, {"run_root: runs": "run_root: runs\nrun_root: elsewhere"})
+    assert path.read_text().count("run_root:") == 2
+    with pytest.raises(ConfigError, match="duplicate key 'run_root'"):
+        load_app_config(path)
+
+
+def test_a_scene_that_cannot_hold_num_objects_says_so(caplog):
+    from estimator.synthetic.objects import ObjectLibrary
+    from estimator.synthetic.scenes import SceneConfig, generate_scene
+
+    with caplog.at_level(logging.WARNING, logger="estimator.synthetic.scenes"):
+        scene = generate_scene(ObjectLibrary(), SceneConfig(num_objects=999), seed=3, object_ids=[100, 102, 105])
+    assert 0 < len(scene) <= 3
+    assert f"num_objects is 999, but only {len(scene)} could be placed (3 objects to draw from)" in caplog.text
