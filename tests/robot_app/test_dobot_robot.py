@@ -365,7 +365,8 @@ def test_servoj_short_stall_retimes_the_stream_without_a_burst(fake):
     assert max(fake.servo_jumps_deg) <= 3 * _servo_step_deg(traj, cfg.servo_period_s)
 
 
-def test_reconnect_after_a_reply_timeout_waits_for_the_controller_to_free_its_slot(fake):
+@pytest.mark.parametrize("how", ["disconnect-first", "connect-on-the-broken-link"])
+def test_reconnect_after_a_reply_timeout_waits_for_the_controller_to_free_its_slot(fake, how):
     # Item 4: the controller keeps the old session's slot for a while; connect() must retry and
     # prove every port (V3: the motion port too) before it returns.
     fake.hold_session_s = 0.5
@@ -374,7 +375,9 @@ def test_reconnect_after_a_reply_timeout_waits_for_the_controller_to_free_its_sl
     fake.delay_reply("robotmode", 2.0)
     with pytest.raises(RobotTimeout):
         robot.command("RobotMode()")
-    robot.connect()  # the link is broken: every socket is closed, then it reconnects
+    if how == "disconnect-first":
+        robot.disconnect()
+    robot.connect()  # on a broken link every socket is closed first
     try:
         assert all(fake.open_connections(role) == 1 for role in fake.roles)
         traj = _trajectory(robot.joint_positions(), DELTA)
@@ -420,14 +423,15 @@ def test_a_spliced_feedback_packet_never_reaches_the_state(fake, robot):
             time.sleep(0.001)
 
     watcher = threading.Thread(target=watch)
+    stamp = robot.feedback().timestamp_ms
     watcher.start()
-    received, rejected = robot.feedback_stats()
     fake.splice_feedback(720)
     try:
-        assert _wait_until(lambda: robot.feedback_stats()[1] > rejected)
-        assert _wait_until(lambda: robot.feedback_stats()[0] > received + 10)
+        # The feed lives on: packets keep coming long after the spliced one (0.2 s of controller time).
+        assert _wait_until(lambda: robot.feedback().timestamp_ms > stamp + 200, timeout_s=10.0)
     finally:
         done.set()
         watcher.join()
     assert seen and all(s == (True, 5) for s in seen)
+    assert robot.feedback_stats()[1] >= 1  # the spliced packet was dropped, and counted
     np.testing.assert_allclose(robot.joint_positions(), np.radians(fake.q_deg), atol=1e-12)
