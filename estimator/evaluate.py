@@ -23,8 +23,12 @@ departs further: contacts and exact triangle normals by ray casting on ``models/
 Outputs (``--out``): ``results.json`` (fractions in [0, 1]), ``results.md`` (percent, as papers
 report), ``ap_vs_mu.png`` and ``frames.csv`` (one row per frame, to find weak views).
 
+The scene splits come from ``--splits``, else from the dataset's own ``splits.yaml`` (which
+``grasp-datagen`` writes), else GraspNet-1Billion's; a split whose scenes the dataset lacks is
+refused before anything is evaluated.
+
 Example:
-    grasp-eval --dump runs/dump --data data/mini --split test_seen --splits configs/data/mini.yaml
+    grasp-eval --dump runs/dump --data data/mini --split test_novel
 """
 
 from __future__ import annotations
@@ -51,12 +55,13 @@ from estimator.analysis import (
     sdf_min_friction,
     table_grid_points,
 )
-from estimator.config import ConfigError, check, load_yaml
-from estimator.data.layout import GRASPNET_SPLITS, split_scenes
+from estimator.config import ConfigError, check
+from estimator.data.layout import GRASPNET_SPLITS, load_splits, split_scenes
 from estimator.data.reader import DatasetFileError, GraspNetReader
 from estimator.geometry import invert, transform_points
 from estimator.grasp import GRASPNET_ROW, GraspSet
 from estimator.gripper import GripperConfig, load_gripper
+from estimator.io import check_writable
 from estimator.sdf import SignedDistanceField, read_sdf
 
 __all__ = [
@@ -335,6 +340,9 @@ def _load_dump(path: Path) -> GraspSet:
         raise DatasetFileError(path, f"unreadable dump file: {exc}") from exc
     if rows.ndim != 2 or rows.shape[1] != GRASPNET_ROW:
         raise DatasetFileError(path, f"dump must have shape (N, 17), got {rows.shape}")
+    bad = np.nonzero(~np.isfinite(rows).all(axis=1))[0]
+    if len(bad):
+        raise DatasetFileError(path, f"{len(bad)} of {len(rows)} rows hold NaN or inf (first: row {bad[0]})")
     return GraspSet.from_array(rows)
 
 
@@ -417,17 +425,39 @@ def _write_outputs(out: Path, results: list[SplitResult], cfg: EvalConfig) -> No
 
 
 def _load_splits(arg: str) -> dict[str, tuple[int, int]]:
-    if arg == "graspnet":
-        return dict(GRASPNET_SPLITS)
-    data = load_yaml(arg)
-    if not isinstance(data, dict) or "splits" not in data:
-        raise ConfigError("expected a top-level 'splits' mapping", source=arg)
-    out = {}
-    for name, rng in data["splits"].items():
-        if not (isinstance(rng, list) and len(rng) == 2 and all(isinstance(v, int) for v in rng) and rng[0] <= rng[1]):
-            raise ConfigError(f"must be [first, last] scene ids, got {rng!r}", source=arg, key=f"splits.{name}")
-        out[name] = (rng[0], rng[1])
-    return out
+    """``graspnet`` (GraspNet-1Billion's splits) or a YAML with a ``splits`` mapping."""
+    return dict(GRASPNET_SPLITS) if arg == "graspnet" else load_splits(arg)
+
+
+def _ranges(ids: Sequence[int]) -> str:
+    """Sorted scene ids as compact ranges: ``0-71, 84``."""
+    runs: list[list[int]] = []
+    for s in sorted(ids):
+        if runs and s == runs[-1][1] + 1:
+            runs[-1][1] = s
+        else:
+            runs.append([s, s])
+    return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in runs) if runs else "none"
+
+
+def _choose_splits(arg: str | None, reader: GraspNetReader) -> tuple[dict[str, tuple[int, int]], str]:
+    """The splits to use and where they came from: ``--splits``, else the dataset's ``splits.yaml``, else GraspNet's."""
+    if arg is not None:
+        return _load_splits(arg), f"--splits {arg}"
+    own = reader.splits()
+    if own is not None:
+        return own, str(reader.layout.splits_path)
+    return dict(GRASPNET_SPLITS), "GraspNet-1Billion's splits (the dataset has no splits.yaml)"
+
+
+def _check_out(out: Path) -> None:
+    """Refuse an output folder that cannot be written, before any evaluation runs."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError("exists and is not a folder: choose a folder", source=f"--out {out}")
+    try:
+        check_writable(out / "results.json")
+    except OSError as exc:
+        raise ConfigError(f"cannot write there ({exc.strerror})", source=f"--out {out}") from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -436,16 +466,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--data", required=True, type=Path, help="dataset root in the GraspNet layout")
     parser.add_argument("--split", nargs="+", default=None,
                         help="split name(s); default: every split except 'train' (and 'test', a union)")
-    parser.add_argument("--splits", default="graspnet",
-                        help="'graspnet' (real dataset) or a preset YAML with a 'splits' mapping (configs/data/*.yaml)")
+    parser.add_argument("--splits", default=None, help=
+                        "'graspnet' (GraspNet-1Billion's) or a YAML with a 'splits' mapping (configs/data/*.yaml); "
+                             "default: DATA/splits.yaml (grasp-datagen writes it), else 'graspnet'")
     parser.add_argument("--camera", default="realsense", choices=["realsense", "kinect"])
     parser.add_argument("--anns", nargs="*", type=int, default=None, help="annotation ids (default: all)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: DUMP/eval)")
     parser.add_argument("--workers", type=int, default=1)
     args = parser.parse_args(argv)
+    out = args.out or args.dump / "eval"
     try:
-        splits = _load_splits(args.splits)
+        reader = GraspNetReader(args.data, camera=args.camera)
+        splits, origin = _choose_splits(args.splits, reader)
         names = args.split or [n for n in splits if n not in ("train", "test")]
+        present = set(reader.scene_ids())
+        for name in names:
+            missing = [s for s in split_scenes(name, splits) if s not in present]
+            if missing:
+                hint = "" if args.splits is not None else \
+                    "; pass --splits with the preset the data was made with (configs/data/<preset>.yaml)"
+                raise ConfigError(f"split {name!r} ({origin}) needs scenes {_ranges(missing)}, which {args.data} does "
+                                  f"not have (it has scenes {_ranges(present)}){hint}")
+        _check_out(out)
         cfg = EvalConfig()
         results = []
         for name in names:
@@ -457,8 +499,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (DatasetFileError, ConfigError, KeyError) as exc:
         print(f"grasp-eval: error: {exc}", file=sys.stderr)
         return 2
-    out = args.out or args.dump / "eval"
-    _write_outputs(out, results, cfg)
+    try:
+        _write_outputs(out, results, cfg)
+    except OSError as exc:
+        print(f"grasp-eval: could not write the results to {out}: {exc}", file=sys.stderr)
+        return 1
     print((out / "results.md").read_text(), end="")
     print(f"wrote {out}/results.json, results.md, ap_vs_mu.png, frames.csv")
     return 0

@@ -6,6 +6,11 @@ frame index NNNN) and ``obj`` (int, 0-based object id, XXX).  All templates belo
 real dataset as documented by graspnetAPI, except ``graspness``, which GSNet's
 ``generate_graspness.py`` writes into the dataset root (``origin = "gsnet"``).
 
+A dataset written by ``grasp-datagen`` also holds two files of its own at the root:
+``manifest.yaml`` (the preset it was generated with, see ``estimator.synthetic.datagen``) and
+``splits.yaml`` (its scene splits, a ``splits`` mapping of inclusive ``[first, last]`` scene
+ids), which the reader and ``grasp-eval`` use; the real dataset has neither.
+
 Example:
     >>> layout = GraspNetLayout("/data/graspnet")
     >>> layout.path("depth", scene=3, ann=17).as_posix()
@@ -19,7 +24,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-__all__ = ["CAMERAS", "GRASPNET_SPLITS", "LAYOUT", "GraspNetLayout", "LayoutEntry", "split_scenes"]
+from estimator.config import ConfigError, load_yaml
+
+__all__ = ["CAMERAS", "GRASPNET_SPLITS", "LAYOUT", "MANIFEST_FILE", "SPLITS_FILE", "GraspNetLayout", "LayoutEntry",
+           "load_splits", "split_scenes"]
 
 CAMERAS = ("realsense", "kinect")
 
@@ -31,6 +39,30 @@ GRASPNET_SPLITS: dict[str, tuple[int, int]] = {
     "test_similar": (130, 159),
     "test_novel": (160, 189),
 }
+
+
+# grasp-datagen's own files at the dataset root (module docstring).
+MANIFEST_FILE = "manifest.yaml"
+SPLITS_FILE = "splits.yaml"
+
+
+def load_splits(path: str | Path) -> dict[str, tuple[int, int]]:
+    """Scene splits from a YAML with a top-level ``splits`` mapping (a preset or a dataset's ``splits.yaml``).
+
+    Raises:
+        ConfigError: unreadable file, no ``splits`` mapping, or a range that is not ``[first, last]``
+            integers with first <= last; the message names the file and key.
+    """
+    data = load_yaml(path)
+    if not isinstance(data, dict) or not isinstance(data.get("splits"), dict):
+        raise ConfigError("expected a top-level 'splits' mapping", source=str(path))
+    out = {}
+    for name, rng in data["splits"].items():
+        if not (isinstance(rng, list) and len(rng) == 2 and all(type(v) is int and v >= 0 for v in rng)
+                and rng[0] <= rng[1]):
+            raise ConfigError(f"must be [first, last] scene ids, got {rng!r}", source=str(path), key=f"splits.{name}")
+        out[str(name)] = (rng[0], rng[1])
+    return out
 
 
 def split_scenes(name: str, splits: dict[str, tuple[int, int]]) -> list[int]:
@@ -107,6 +139,16 @@ class GraspNetLayout:
     def path(self, key: str, *, scene: int = 0, ann: int = 0, obj: int = 0) -> Path:
         """Absolute path of ``key`` for the given scene / annotation / object."""
         return self.root / self.relpath(key, scene=scene, ann=ann, obj=obj)
+
+    @property
+    def manifest_path(self) -> Path:
+        """``manifest.yaml`` at the root (grasp-datagen's datasets only)."""
+        return self.root / MANIFEST_FILE
+
+    @property
+    def splits_path(self) -> Path:
+        """``splits.yaml`` at the root (grasp-datagen's datasets only)."""
+        return self.root / SPLITS_FILE
 
     def scene_ids(self) -> list[int]:
         """Scene ids present under ``scenes/`` (sorted)."""

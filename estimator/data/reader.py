@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 
 from estimator.config import check
 from estimator.data.graspness import GRASPNESS_MU_MAX, best_views
-from estimator.data.layout import GraspNetLayout
+from estimator.data.layout import GraspNetLayout, load_splits
 from estimator.geometry import generate_views, transform_points
 
 __all__ = [
@@ -368,6 +368,15 @@ class GraspNetReader:
 
     def ann_ids(self, scene: int) -> list[int]:
         return self.layout.ann_ids(scene)
+
+    def splits(self) -> dict[str, tuple[int, int]] | None:
+        """The dataset's own scene splits (``splits.yaml``, written by grasp-datagen), or None if it has none.
+
+        Raises:
+            ConfigError: the file exists but is malformed (file and key named).
+        """
+        path = self.layout.splits_path
+        return load_splits(path) if path.is_file() else None
 
     # -- per scene ------------------------------------------------------------------------
     def object_ids(self, scene: int) -> NDArray[np.int64]:

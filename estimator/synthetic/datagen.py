@@ -39,8 +39,14 @@ Label images mark only pixels with a depth return: GraspNet's workspace mask tak
 all foreground pixels, and one without depth projects to the camera origin.
 
 Resumable and shardable: every file is written to ``.NAME.PID.part``, fsync'ed and renamed
-(``estimator.io.atomic_write``); existing files
-are kept, so a killed run restarts where it stopped (removing the temp files of dead writers).
+(``estimator.io.atomic_write``); existing files are kept, so a killed run restarts where it stopped
+(removing the temp files of dead writers, and generating again any file that is empty or does not
+decode).  ``manifest.yaml`` at the root records the preset (all its parameters, the seed, the
+format version): a resume with another preset or seed is refused (``--force`` deletes the old
+dataset files first).  A folder with dataset files but no manifest (written before manifests
+existed) is adopted when its object lists, camera poses, image size and label sizes match the
+preset, and refused otherwise.  ``splits.yaml`` at the root holds the preset's scene splits for
+``grasp-eval`` and the reader.
 Object labels are computed once (the first shard that needs one writes it; labels are
 deterministic, so two shards racing on one object write identical files).  Randomness is seeded
 per scene and per view from the preset seed.
@@ -58,6 +64,7 @@ import os
 import sys
 import time
 import xml.etree.ElementTree as ET
+import zipfile
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -67,12 +74,13 @@ import cv2
 import numpy as np
 import scipy.io
 import trimesh
+import yaml
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from estimator.analysis import AnalysisScene, analyze, close_fingers, force_closure_mu
-from estimator.config import ConfigError, check, load_config
+from estimator.config import ConfigError, check, from_dict, load_config, load_yaml, to_dict
 from estimator.data.graspness import point_graspness, scene_graspness
 from estimator.data.layout import GraspNetLayout, split_scenes
 from estimator.data.models import write_model_files
@@ -308,6 +316,7 @@ class DatagenConfig:
     mesh_faces: int = 8000
 
     def __post_init__(self) -> None:
+        check(self.seed >= 0, "seed", f"must be >= 0, got {self.seed}")
         check(self.num_scenes > 0, "num_scenes", f"must be > 0, got {self.num_scenes}")
         for name, (first, last) in self.splits.items():
             check(0 <= first <= last < self.num_scenes, f"splits.{name}",
@@ -506,15 +515,20 @@ def _object_job(args: tuple[Path, DatagenConfig, int]) -> int:
 
 def _render_views(out: Path, cfg: DatagenConfig, scene_id: int, scene: Scene) -> None:
     layout = GraspNetLayout(out)
-    T_table_cams = camera_views(cfg.views, cfg.rng(scene_id, 0xCA))
+    T_table_cams = _scene_cameras(cfg, scene_id)
     T_table_cam0 = T_table_cams[0]
     K = cfg.camera.K
     width, height = cfg.camera.size
     ids = [int(i) for i in scene.object_ids]
-    _write_text(layout.path("object_id_list", scene=scene_id), "".join(f"{i}\n" for i in ids))
-    _write_npy(layout.path("camK", scene=scene_id), K)
-    _write_npy(layout.path("camera_poses", scene=scene_id), invert(T_table_cam0) @ T_table_cams)
-    _write_npy(layout.path("cam0_wrt_table", scene=scene_id), T_table_cam0)
+    per_scene = {  # written once: the manifest guarantees that existing ones are this preset's
+        "object_id_list": lambda p: _write_text(p, "".join(f"{i}\n" for i in ids)),
+        "camK": lambda p: _write_npy(p, K),
+        "camera_poses": lambda p: _write_npy(p, invert(T_table_cam0) @ T_table_cams),
+        "cam0_wrt_table": lambda p: _write_npy(p, T_table_cam0),
+    }
+    for key, write in per_scene.items():
+        if not layout.path(key, scene=scene_id).exists():
+            write(layout.path(key, scene=scene_id))
     world = World.from_scene(scene, _library(cfg.mesh_faces))
     camera = PinholeCamera.from_matrix(K, width, height)
     keys = ("rgb", "depth", "label", "meta", "annotation")
@@ -591,18 +605,236 @@ def _run(jobs: list, fn: Callable, workers: int, desc: str) -> None:
             pass
 
 
-def generate(out: str | Path, cfg: DatagenConfig, *, workers: int = 1, shard: tuple[int, int] = (0, 1)) -> list[int]:
-    """Generate (or finish) the dataset; returns the scene ids of this shard."""
+# --- dataset identity (manifest.yaml, splits.yaml) and integrity -------------------------------
+MANIFEST_FORMAT = "crossgrasp-datagen-1"
+_DATA_DIRS = ("scenes", "models", "grasp_label", "collision_label", "graspness")
+_REMEDY = "use another --out, or pass --force to delete its dataset files and start over"
+
+
+class DatasetMismatchError(ValueError):
+    """``--out`` holds a different dataset (another preset, seed or format) or files that do not fit the preset."""
+
+
+def _scene_cameras(cfg: DatagenConfig, scene_id: int) -> NDArray[np.float64]:
+    """(views, 4, 4) T_table_camera of a scene's views (seeded per scene)."""
+    return camera_views(cfg.views, cfg.rng(scene_id, 0xCA))
+
+
+def manifest_document(cfg: DatagenConfig) -> dict:
+    """What ``manifest.yaml`` holds: the format version, the preset's name and seed, and all its parameters."""
+    doc = {"format": MANIFEST_FORMAT, "preset": cfg.name, "seed": cfg.seed, "config": to_dict(cfg)}
+    return yaml.safe_load(yaml.safe_dump(doc, sort_keys=False))  # as it reads back (tuples -> lists)
+
+
+def _differences(a: object, b: object, key: str = "") -> list[str]:
+    """Dotted keys at which two plain documents differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [d for k in sorted(set(a) | set(b), key=str)
+                for d in _differences(a.get(k), b.get(k), f"{key}.{k}" if key else str(k))]
+    return [] if a == b else [key or "(document)"]
+
+
+def _existing_manifest(layout: GraspNetLayout) -> dict | None:
+    """The parsed ``manifest.yaml``; None when it is absent, or empty / unreadable (logged)."""
+    if not layout.manifest_path.exists():
+        return None
+    try:
+        doc = load_yaml(layout.manifest_path)
+    except ConfigError as exc:
+        log.warning("ignoring an unreadable manifest: %s", exc)
+        return None
+    if not isinstance(doc, dict):
+        log.warning("ignoring an empty or malformed manifest %s", layout.manifest_path)
+        return None
+    return doc
+
+
+def _legacy_mismatch(layout: GraspNetLayout, cfg: DatagenConfig, scenes: dict[int, Scene]) -> str | None:
+    """For a dataset without a manifest: why its files are not this preset's (None: they are).
+
+    Checks the scene ids, and for this shard's scenes the object id lists, the camera poses and
+    the image size, and the grasp-point count of the object labels present.
+    """
+    extra = [s for s in layout.scene_ids() if s >= cfg.num_scenes]
+    if extra:
+        return f"it has scene_{extra[0]:04d}, the preset only scenes 0-{cfg.num_scenes - 1}"
+    reader = GraspNetReader(layout.root, layout.camera)
+    for s, scene in scenes.items():  # files that do not decode are regenerated later, not compared
+        if _file_ok(layout.path("object_id_list", scene=s)):
+            have = reader.object_ids(s).tolist()
+            if have != [int(i) for i in scene.object_ids]:
+                return f"scene_{s:04d} lists objects {have}, the preset places {scene.object_ids.tolist()}"
+        if _file_ok(layout.path("camera_poses", scene=s)):
+            T_table_cams = _scene_cameras(cfg, s)
+            want = invert(T_table_cams[0]) @ T_table_cams
+            have = reader.camera_poses(s)
+            if have.shape != want.shape or not np.allclose(have, want, atol=1e-9):
+                return f"scene_{s:04d} has other camera poses ({len(have)} views; the preset: {len(want)})"
+        anns = layout.ann_ids(s)
+        if anns:
+            depth = cv2.imread(str(layout.path("depth", scene=s, ann=anns[0])), cv2.IMREAD_UNCHANGED)
+            if depth is not None and depth.shape[::-1] != cfg.camera.size:
+                return f"scene_{s:04d} has {depth.shape[1]}x{depth.shape[0]} images, the preset {cfg.camera.size}"
+    for obj in sorted({int(o) for sc in scenes.values() for o in sc.object_ids}):
+        path = layout.path("grasp_label", obj=obj)
+        if path.is_file():
+            try:
+                with np.load(path) as data:
+                    n = len(data["points"])
+            except Exception:  # noqa: BLE001 - an unreadable label is regenerated, not a mismatch
+                continue
+            if n != cfg.labels.grasp_points:
+                return f"{path.name} has {n} grasp points, the preset {cfg.labels.grasp_points}"
+    return None
+
+
+def _clear_dataset(out: Path) -> int:
+    """Delete the dataset files under ``out`` (layout files, manifest, splits, temporaries); keep anything else."""
+    layout = GraspNetLayout(out)
+    removed = 0
+    for p in [layout.manifest_path, layout.splits_path]:
+        if p.is_file():
+            p.unlink()
+            removed += 1
+    for d in _DATA_DIRS:
+        for p in sorted((out / d).rglob("*"), reverse=True) if (out / d).is_dir() else []:
+            rel = p.relative_to(out).as_posix()
+            if p.is_file() and (GraspNetLayout.match(rel) is not None or temp_writer_pid(p) is not None):
+                p.unlink()
+                removed += 1
+            elif p.is_dir() and not any(p.iterdir()):
+                p.rmdir()
+        if (out / d).is_dir() and not any((out / d).iterdir()):
+            (out / d).rmdir()
+    return removed
+
+
+def _check_manifest(layout: GraspNetLayout, cfg: DatagenConfig) -> bool:
+    """True when ``manifest.yaml`` names this preset, False when there is none (or it is unreadable).
+
+    Raises:
+        DatasetMismatchError: the manifest names another preset, seed or format.
+    """
+    have = _existing_manifest(layout)
+    if have is None:
+        return False
+    want = manifest_document(cfg)
+    try:  # read through today's schema: a field added since (with its default) is no difference
+        stored = {**have, "config": manifest_document(from_dict(DatagenConfig, have.get("config")))["config"]}
+    except ConfigError:
+        stored = have
+    diff = _differences(stored, want)
+    if diff:
+        raise DatasetMismatchError(
+            f"{layout.root} holds the dataset of preset {have.get('preset')!r} (seed {have.get('seed')}, format "
+            f"{have.get('format')}), this run is {cfg.name!r} (seed {cfg.seed}); they differ in "
+            f"{', '.join(diff[:6])}{' ...' if len(diff) > 6 else ''}: {_REMEDY}")
+    return True
+
+
+def _adopt(layout: GraspNetLayout, cfg: DatagenConfig, scenes: dict[int, Scene]) -> None:
+    """Accept dataset files found without a manifest only if they are this preset's.
+
+    Raises:
+        DatasetMismatchError: they are not (:func:`_legacy_mismatch` says why).
+    """
+    if not any((layout.root / d).is_dir() and any((layout.root / d).iterdir()) for d in _DATA_DIRS):
+        return
+    why = _legacy_mismatch(layout, cfg, scenes)
+    if why:
+        raise DatasetMismatchError(f"{layout.root} holds a dataset without {layout.manifest_path.name} that is not "
+                                   f"preset {cfg.name!r} (seed {cfg.seed}): {why}; {_REMEDY}")
+    log.info("%s: files without a manifest match preset %s (seed %d): adopting them", layout.root, cfg.name, cfg.seed)
+
+
+def _write_identity(layout: GraspNetLayout, cfg: DatagenConfig) -> None:
+    """Write ``manifest.yaml`` and ``splits.yaml`` unless they already hold exactly this."""
+    manifest = "# grasp-datagen: the preset this dataset was generated with; resuming needs the same one\n" + \
+        yaml.safe_dump(manifest_document(cfg), sort_keys=False)
+    splits = "# scene splits of this dataset, inclusive [first, last] scene ids (read by grasp-eval)\n" + \
+        yaml.safe_dump({"splits": {k: list(v) for k, v in cfg.splits.items()}}, sort_keys=False,
+                       default_flow_style=None)
+    for path, text in ((layout.manifest_path, manifest), (layout.splits_path, splits)):
+        if not (path.is_file() and path.read_bytes() == text.encode()):
+            atomic_write(path, text)
+
+
+def _file_ok(path: Path) -> bool:
+    """A cheap check that a dataset file is complete: non-empty and decodable for its type."""
+    try:
+        suffix = path.suffix
+        if path.stat().st_size == 0:
+            return suffix == ".txt"  # an object id list of a scene without objects is empty
+        if suffix == ".png":
+            return cv2.imread(str(path), cv2.IMREAD_UNCHANGED) is not None
+        if suffix == ".npy":
+            np.load(path, mmap_mode="r")
+        elif suffix == ".npz":
+            with zipfile.ZipFile(path) as z:
+                return z.testzip() is None
+        elif suffix == ".mat":
+            scipy.io.loadmat(path)
+        elif suffix == ".xml":
+            ET.parse(path)
+        elif suffix == ".txt":
+            return all(t.isdigit() for t in path.read_text().split())
+        elif suffix in (".ply", ".obj"):
+            return len(getattr(trimesh.load(path, process=False), "vertices", ())) > 0
+    except Exception:  # noqa: BLE001 - any decoder failure means the same: regenerate the file
+        return False
+    return True
+
+
+def _remove_invalid(layout: GraspNetLayout, scene_ids: Sequence[int], objects: Sequence[int]) -> list[Path]:
+    """Delete this shard's empty or undecodable files (a crash or a full disk) so they are generated again."""
+    files: list[Path] = []
+    for s in scene_ids:
+        for folder in (layout.root / "scenes" / f"scene_{s:04d}",
+                       layout.path("graspness", scene=s).parent):
+            files += [p for p in folder.rglob("*") if p.is_file()] if folder.is_dir() else []
+        files.append(layout.path("collision_label", scene=s))
+    for obj in objects:
+        folder = layout.path("model_points", obj=obj).parent
+        files += [p for p in folder.iterdir() if p.is_file()] if folder.is_dir() else []
+        files.append(layout.path("grasp_label", obj=obj))
+    bad = [p for p in files if p.is_file() and temp_writer_pid(p) is None and not _file_ok(p)]
+    for p in bad:
+        log.warning("regenerating %s: empty or unreadable", p)
+        p.unlink()
+    return bad
+
+
+def generate(out: str | Path, cfg: DatagenConfig, *, workers: int = 1, shard: tuple[int, int] = (0, 1),
+             force: bool = False) -> list[int]:
+    """Generate (or finish) the dataset; returns the scene ids of this shard.
+
+    ``out`` must be empty, hold this preset's dataset (``manifest.yaml``: same preset parameters,
+    seed and format) or, without a manifest, files that match this preset (they are adopted).
+    Existing files that are empty or cannot be decoded are generated again.  ``force`` first deletes
+    the dataset files under ``out`` (only those of the layout; with shards, use it on one shard
+    before the others start).
+
+    Raises:
+        DatasetMismatchError: ``out`` holds another dataset (and ``force`` is False).
+    """
     out = Path(out)
     index, count = shard
     if not 0 <= index < count:
         raise ValueError(f"shard must be i/n with 0 <= i < n, got {index}/{count}")
+    if force and out.is_dir():
+        log.info("--force: deleted %d dataset files under %s", _clear_dataset(out), out)
+    layout = GraspNetLayout(out)
+    known = _check_manifest(layout, cfg)
     removed = _remove_partial(out)
     if removed:
         log.info("removed %d partial files of an interrupted run", removed)
     scene_ids = [s for s in range(cfg.num_scenes) if s % count == index]
     scenes = make_scenes(cfg, scene_ids)
+    if not known:
+        _adopt(layout, cfg, scenes)
+    _write_identity(layout, cfg)
     objects = sorted({int(o) for s in scenes.values() for o in s.object_ids})
+    _remove_invalid(layout, scene_ids, objects)
     _run([(out, cfg, o) for o in objects], _object_job, workers, "objects")
     _run([(out, cfg, s, scenes[s]) for s in scene_ids], _scene_job, workers, "scenes")
     return scene_ids
@@ -624,6 +856,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--preset", default="mini", help="mini | cpu | full, or a preset YAML path")
     parser.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     parser.add_argument("--shard", type=_parse_shard, default=(0, 1), help="i/n: scenes with id %% n == i")
+    parser.add_argument("--force", action="store_true",
+                        help="delete the dataset files already under --out (another preset's, say) and start over")
     parser.add_argument("--graspness-only", action="store_true",
                         help="only write missing GSNet graspness files of an existing dataset (e.g. GraspNet-1Billion)")
     parser.add_argument("--camera", default="realsense", choices=["realsense", "kinect"],
@@ -640,10 +874,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"wrote {written} graspness files in {time.perf_counter() - start:.1f} s")
             return 0
         cfg = load_preset(args.preset)
-        done = generate(args.out, cfg, workers=args.workers, shard=args.shard)
+        done = generate(args.out, cfg, workers=args.workers, shard=args.shard, force=args.force)
     except (ConfigError, DatasetFileError, ValueError) as exc:
         print(f"grasp-datagen: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        print(f"grasp-datagen: cannot write the dataset: {exc}", file=sys.stderr)
+        return 1
     print(f"{cfg.name}: {len(done)} scenes x {cfg.views.count} views in {args.out} "
           f"({time.perf_counter() - start:.1f} s)")
     return 0

@@ -73,8 +73,8 @@ def test_mini_writes_only_graspnet_layout_files():
     root = mini_root()
     files = [p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()]
     unknown = [f for f in files if GraspNetLayout.match(f) is None]
-    assert sorted(unknown) == []  # the manifest / splits.yaml of issue 10 have not landed yet
-    keys = {GraspNetLayout.match(f) for f in files}
+    assert sorted(unknown) == ["manifest.yaml", "splits.yaml"]  # grasp-datagen's own two files at the root
+    keys = {GraspNetLayout.match(f) for f in files} - {None}
     assert keys == {"object_id_list", "rgb", "depth", "label", "meta", "annotation", "camK", "camera_poses",
                     "cam0_wrt_table", "model_points", "model_mesh", "model_sdf", "grasp_label", "collision_label",
                     "graspness"}
