@@ -8,6 +8,10 @@ Examples::
 Prints one line per cycle and a final summary; writes ``runs/<timestamp>/`` (events.jsonl,
 frames, candidates, summary.json, report.html).  Exit code 0 after DONE, 1 after SAFE_STOP or when
 report.html could not be written, 2 for a bad config or command line.
+
+SIGINT (Ctrl-C), SIGTERM and SIGHUP are operator stops: the arm stops, the run ends in SAFE_STOP
+(OPERATOR_STOP) with summary.json and report.html written, and the exit code is 128 + the signal
+number (130, 143, 129).
 """
 
 from __future__ import annotations
@@ -26,16 +30,29 @@ EXIT_FAULT = 1
 EXIT_CONFIG = 2
 
 
+def _count(minimum: int):
+    """argparse type: an integer >= ``minimum`` (argparse names the flag in its message)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        return value
+    return parse
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="clutter-removal", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="Config reference: configs/app/mock_demo.yaml and configs/app/cr5_d435.yaml.")
     p.add_argument("--config", required=True, type=Path, help="app YAML (configs/app/*.yaml)")
-    p.add_argument("--max-attempts", type=int, default=None, help="override stop.max_attempts")
+    p.add_argument("--max-attempts", type=_count(1), default=None, help="override stop.max_attempts (>= 1)")
     p.add_argument("--run-dir", type=Path, default=None, help="run folder (default: <run_root>/<UTC timestamp>)")
     p.add_argument("--confirm-real-robot", action="store_true",
                    help="required to move a real robot (backend: real)")
-    p.add_argument("--seed", type=int, default=None, help="override the mock world's seed")
+    p.add_argument("--seed", type=_count(0), default=None, help="override the mock world's seed (>= 0)")
     p.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return p
 
@@ -49,6 +66,17 @@ def _fmt(v: float | None, pct: bool = False) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
+    from robot_app.signals import OperatorStop, stop_on_signals
+
+    try:
+        with stop_on_signals():
+            return _main(args)
+    except OperatorStop as stop:  # before the run started (a stop during the run ends it in SAFE_STOP)
+        print(f"clutter-removal: {stop} before the run started: nothing moved", file=sys.stderr)
+        return stop.exit_code
+
+
+def _main(args: argparse.Namespace) -> int:
     from robot_app.app_config import load_app_config
     from robot_app.backends.base import BackendError
     from robot_app.safety import SafetyViolation
@@ -66,13 +94,19 @@ def main(argv: list[str] | None = None) -> int:
               "and re-run with --confirm-real-robot", file=sys.stderr)
         return EXIT_CONFIG
 
+    bad_input: tuple[type[Exception], ...] = (ConfigError,)
+    if cfg.estimator.type == "learned":  # torch only for the learned estimator
+        from estimator.model.checkpoint import CheckpointError
+
+        bad_input = (ConfigError, CheckpointError)
+
     def on_cycle(record: dict) -> None:
         print(f"cycle {record['cycle']:2d}: {record['outcome']:9s} candidates={record['candidates']:3d} "
               f"attempts={record['attempts']} successes={record['successes']}", flush=True)
 
     try:
         session = open_session(cfg, run_dir=args.run_dir, seed=args.seed, on_cycle=on_cycle)
-    except ConfigError as exc:
+    except bad_input as exc:
         print(f"clutter-removal: config error: {exc}", file=sys.stderr)
         return EXIT_CONFIG
     except (BackendError, SafetyViolation, OSError) as exc:
@@ -82,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"clutter-removal: backend={cfg.backend} estimator={session.app.estimator.name} "
               f"run_dir={session.runlog.run_dir}", flush=True)
         summary = session.run()
-    print(f"\n{summary.final_state} ({summary.stop_reason})" + (f": {summary.fault}" if summary.fault else ""))
+    detail = summary.fault or summary.stop_signal
+    print(f"\n{summary.final_state} ({summary.stop_reason})" + (f": {detail}" if detail else ""))
     print(f"  estimator          {summary.estimator}")
     print(f"  objects at start   {summary.objects_at_start if summary.objects_at_start is not None else 'n/a'}")
     print(f"  attempts           {summary.attempts}")

@@ -8,8 +8,10 @@ One cycle::
 preceded by INIT -> HOME and ended by DONE (table clear, no valid grasp, attempt limit, or
 ``max_consecutive_failures`` failures in a row) or SAFE_STOP (any robot, camera or gripper
 fault, or a motion the safety layer refuses: motion stops, the gripper is left as it is, the
-reason is logged and the run exits non-zero).  Every state entry is an event in
-``events.jsonl``.
+reason is logged and the run exits 1).  An operator stop (Ctrl-C, or SIGTERM / SIGHUP inside
+``robot_app.signals.stop_on_signals``) ends in SAFE_STOP the same way, with stop reason
+OPERATOR_STOP, the signal named and exit code 128 + signal number.  Every state entry is an
+event in ``events.jsonl``.
 
 The machine sees devices only through ``robot_app.backends.base`` and grasps only through the
 ``GraspEstimator`` protocol, so the mock world, the lab robot, the learned model and the
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import enum
 import logging
+import signal
 import time
 from collections import defaultdict
 from collections.abc import Callable, Iterator
@@ -41,6 +44,7 @@ from robot_app.planning import GraspPlan, PlanFailure, plan_grasp, plan_joint_mo
 from robot_app.runlog import RunLog
 from robot_app.safety import GuardedRobot, SafetyViolation
 from robot_app.selection import CandidateRejection, select_candidates
+from robot_app.signals import OperatorStop, hold
 
 __all__ = ["AttemptOutcome", "ClutterRemoval", "GraspEstimator", "RunSummary", "State", "StopReason"]
 
@@ -96,11 +100,16 @@ class StopReason(enum.Enum):
     ATTEMPT_LIMIT = "ATTEMPT_LIMIT"
     CONSECUTIVE_FAILURES = "CONSECUTIVE_FAILURES"
     FAULT = "FAULT"
+    OPERATOR_STOP = "OPERATOR_STOP"  # Ctrl-C, SIGTERM or SIGHUP
 
 
 @dataclass
 class RunSummary:
-    """What a run did; written to ``summary.json``.  Rates are fractions in [0, 1]."""
+    """What a run did; written to ``summary.json``.  Rates are fractions in [0, 1].
+
+    ``exit_code``: 0 after DONE, 1 after a fault, 128 + signal number after an operator stop
+    (whose signal ``stop_signal`` names, e.g. ``SIGTERM``).
+    """
 
     estimator: str
     backend: str
@@ -118,6 +127,7 @@ class RunSummary:
     total_time_s: float
     exit_code: int
     run_dir: str
+    stop_signal: str | None = None
 
 
 class _Fault(Exception):
@@ -365,6 +375,7 @@ class ClutterRemoval:
         t_start = time.perf_counter()
         objects_at_start = self.count_objects() if self.count_objects else None
         fault: str | None = None
+        stop: OperatorStop | None = None
         try:
             with self._enter(State.INIT, estimator=self.estimator.name, objects_at_start=objects_at_start):
                 q_ref, q_aux, aux_offset = self._plan_observation_poses()
@@ -377,31 +388,39 @@ class ClutterRemoval:
                 reason = self._cycle(q_ref, q_aux)
                 self._n.cycles += 1
         except (BackendError, SafetyViolation, _Fault) as exc:
+            hold()
             fault = f"{type(exc).__name__} in {self._state.value}: {exc}"
             reason = StopReason.FAULT
-            self._safe_stop(fault)
-        except (Exception, KeyboardInterrupt) as exc:  # a bug or Ctrl-C: stop the arm all the same
+            self._safe_stop(fault, fault=fault)
+        except (OperatorStop, KeyboardInterrupt) as exc:  # KeyboardInterrupt: Ctrl-C outside stop_on_signals
+            hold()
+            stop = exc if isinstance(exc, OperatorStop) else OperatorStop(signal.SIGINT)
+            reason = StopReason.OPERATOR_STOP
+            self._safe_stop(f"operator stop ({stop.signal_name}) in {self._state.value}", signal=stop.signal_name)
+        except Exception as exc:  # a bug: stop the arm all the same
+            hold()
             log.exception("unexpected error in %s", self._state.value)
             fault = f"unexpected {type(exc).__name__} in {self._state.value}: {exc}"
             reason = StopReason.FAULT
-            self._safe_stop(fault)
+            self._safe_stop(fault, fault=fault)
         else:
+            hold()
             with self._enter(State.DONE, reason=reason.name):
                 pass
-        return self._summary(reason, fault, objects_at_start, time.perf_counter() - t_start)
+        return self._summary(reason, fault, objects_at_start, time.perf_counter() - t_start, stop)
 
-    def _safe_stop(self, fault: str) -> None:
-        """Stop motion, leave the gripper as it is (it may hold an object), log the reason."""
-        log.error("SAFE_STOP: %s", fault)
+    def _safe_stop(self, why: str, **fields: str) -> None:
+        """Stop motion, leave the gripper as it is (it may hold an object), log why (the event carries ``fields``)."""
+        log.error("SAFE_STOP: %s", why)
         failed_state = self._state
-        with self._enter(State.SAFE_STOP, fault=fault, failed_state=failed_state.value):
+        with self._enter(State.SAFE_STOP, reason=why, failed_state=failed_state.value, **fields):
             try:
                 self.robot.stop()
             except Exception as exc:  # noqa: BLE001 - stopping must not mask the original fault
                 self.log.event("stop_failed", error=f"{type(exc).__name__}: {exc}")
 
     def _summary(self, reason: StopReason, fault: str | None, objects_at_start: int | None,
-                 total_s: float) -> RunSummary:
+                 total_s: float, stop: OperatorStop | None) -> RunSummary:
         n = self._n
         objects_left = None
         if self.count_objects is not None:
@@ -421,8 +440,9 @@ class ClutterRemoval:
             declutter_rate=n.successes / objects_at_start if objects_at_start else None,
             stage_time_s={k: round(v, 4) for k, v in sorted(n.stage_time_s.items())},
             total_time_s=round(total_s, 4),
-            exit_code=1 if reason is StopReason.FAULT else 0,
+            exit_code=stop.exit_code if stop is not None else 1 if reason is StopReason.FAULT else 0,
             run_dir=str(self.log.run_dir),
+            stop_signal=None if stop is None else stop.signal_name,
         )
         self.log.event("summary", **summary.__dict__)
         self.log.write_json("summary.json", summary)

@@ -120,7 +120,9 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Che
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for corrupt or foreign files
-        raise CheckpointError(f"{path}: cannot read as a torch checkpoint ({exc})") from exc
+        first_line = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise CheckpointError(f"{path}: cannot read as a torch checkpoint ({type(exc).__name__}: {first_line})") \
+            from exc
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         keys = sorted(payload) if isinstance(payload, dict) else type(payload).__name__
         raise CheckpointError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint (found {keys}); "

@@ -11,6 +11,7 @@ black = no return) and ``view{k}_objects.png`` (object colours, grey table, blac
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -18,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 from PIL import Image
 
+from estimator.config import ConfigError
 from estimator.synthetic.noise import load_noise_config
 from estimator.synthetic.objects import ObjectLibrary
 from estimator.synthetic.render import PinholeCamera, Render, look_at, object_colors
@@ -57,24 +59,48 @@ def objects_png(render: Render) -> NDArray[np.uint8]:
     return out
 
 
+def _at_least(minimum: int):
+    """argparse type: an integer >= ``minimum`` (argparse names the flag in its message)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        return value
+    return parse
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Entry point; exit code 0, 1 when the PNGs cannot be written, 2 for a bad noise file or flag."""
     parser = argparse.ArgumentParser(prog="mock-view", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, required=True, help="output directory for the PNGs")
-    parser.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    parser.add_argument("--seed", type=_at_least(0), default=0, help="scene seed (default 0)")
     parser.add_argument("--layout", choices=("packed", "pile"), default="packed")
-    parser.add_argument("--num-objects", type=int, default=5)
+    parser.add_argument("--num-objects", type=_at_least(1), default=5)
     parser.add_argument("--split", choices=("seen", "novel", "all"), default="seen")
     parser.add_argument("--noise", type=Path, default=None, help="noise YAML (default: exact depth)")
     parser.add_argument("--hd", action="store_true", help="render 1280x720 instead of 640x480")
     parser.add_argument("--cache-dir", type=Path, default=None, help="on-disk cache of processed meshes")
     args = parser.parse_args(argv)
+    try:
+        return _render(args)
+    except ConfigError as exc:
+        print(f"mock-view: config error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"mock-view: cannot write {args.out}: {exc}", file=sys.stderr)
+        return 1
 
+
+def _render(args: argparse.Namespace) -> int:
+    noise = load_noise_config(args.noise) if args.noise else None  # bad input before any work
     library = ObjectLibrary(cache_dir=args.cache_dir)
     config = SceneConfig(layout=args.layout, num_objects=args.num_objects, object_split=args.split)
     scene = generate_scene(library, config, seed=args.seed)
     world = World.from_scene(scene, library)
     camera = PinholeCamera.d435_1280x720() if args.hd else PinholeCamera.d435_640x480()
-    noise = load_noise_config(args.noise) if args.noise else None
     args.out.mkdir(parents=True, exist_ok=True)
     scene.save(args.out / "scene.json")
     for k, T in enumerate(view_poses()):

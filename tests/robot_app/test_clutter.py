@@ -183,12 +183,18 @@ def test_an_estimator_crash_or_ctrl_c_also_ends_in_safe_stop(tmp_path):
         def predict(self, ref, aux=None, T_ref_aux=None):
             raise self.error
 
-    for i, error in enumerate([ValueError("bad cloud"), KeyboardInterrupt()]):
-        cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"))
-        summary, world, events = run(cfg, tmp_path, Broken(error), name=f"run{i}")
-        assert summary.final_state == "SAFE_STOP" and summary.exit_code == 1
-        assert f"unexpected {type(error).__name__} in ESTIMATE" in summary.fault
-        assert world.stops == 1 and events[-1]["kind"] == "summary"
+    cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"))
+    summary, world, events = run(cfg, tmp_path, Broken(ValueError("bad cloud")), name="crash")
+    assert summary.final_state == "SAFE_STOP" and summary.exit_code == 1 and summary.stop_reason == "FAULT"
+    assert "unexpected ValueError in ESTIMATE" in summary.fault
+    assert world.stops == 1 and events[-1]["kind"] == "summary"
+    # Ctrl-C (outside the CLI's signal handling: KeyboardInterrupt) is an operator stop, not a fault
+    summary, world, events = run(cfg, tmp_path, Broken(KeyboardInterrupt()), name="ctrl_c")
+    assert summary.final_state == "SAFE_STOP" and summary.stop_reason == "OPERATOR_STOP"
+    assert summary.exit_code == 130 and summary.stop_signal == "SIGINT" and summary.fault is None
+    stop = next(e for e in events if e.get("state") == "SAFE_STOP")
+    assert stop["signal"] == "SIGINT" and stop["failed_state"] == "ESTIMATE"
+    assert world.stops == 1 and events[-1]["kind"] == "summary"
 
 
 def test_a_learned_checkpoint_plugs_into_the_app(tmp_path, capsys):
