@@ -10,7 +10,12 @@ Examples::
 ``run`` moves through the pose set, saves every image and robot pose to a capture folder, solves with all
 five OpenCV methods, prints their residuals and writes the best to the config's ``output_file``
 (atomically, the previous file kept as ``<file>.bak``); a mock run writes into its capture folder
-unless ``--out`` says otherwise.  ``solve`` re-solves a capture folder offline.
+unless ``--out`` says otherwise.  ``solve`` re-solves a capture folder offline; its result goes to the
+config's ``output_file`` only for a capture taken on the real robot (``capture.yaml`` records the backend),
+otherwise into the capture folder, unless ``--out`` says otherwise.  A mock run or solve prints the error
+against the mock's true mount.  The result file is checked to be writable before the arm moves.
+SIGINT (Ctrl-C), SIGTERM and SIGHUP stop the arm and the run (exit code 128 + the signal number: 130,
+143, 129); the views taken so far stay in the capture folder and ``capture.yaml`` says where it stopped.
 Both also write ``report.html`` (residual plots, every view with its detections) into the capture folder.
 Exit codes: 0 written (or ``--dry-run``), 1 calibration failed, a device fault or the report could not be
 written, 2 bad config or command line.
@@ -30,13 +35,15 @@ from typing import Literal
 
 from calibration.board import BoardSpec, write_board
 from calibration.detection import DetectionConfig
-from calibration.io import write_hand_eye
+from calibration.io import load_capture, write_hand_eye
 from calibration.mock import MockCalibrationConfig, mock_app_config
 from calibration.poses import PoseSetConfig
 from calibration.procedure import CalibrationError, CalibrationOutcome, run_calibration, solve_capture
 from calibration.report import write_calibration_report
 from calibration.solve import DegeneratePoseSetError
 from estimator.config import ConfigError, check, load_config, resolve_path
+from estimator.io import check_writable
+from robot_app.signals import OperatorStop, hold, stop_on_signals
 
 __all__ = ["CalibrationConfig", "DEFAULT_CONFIG", "load_calibration_config", "main"]
 
@@ -176,28 +183,41 @@ def _run(args: argparse.Namespace) -> int:
         cfg = replace(cfg, backend=args.backend)
     real = cfg.backend == "real"
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d-%H%M%S")
-    capture_dir = args.capture_dir or cfg.capture_root / stamp
+    # Absolute: the mock's files are written there and read back by a world that resolves against the config.
+    capture_dir = (args.capture_dir or cfg.capture_root / stamp).resolve()
     # A mock result describes a simulated mount: it must not replace the lab calibration unless asked to.
     output = (args.out or (cfg.output_file if real else capture_dir / "hand_eye.yaml")).resolve()
+    if not args.dry_run:  # before the arm moves, not after the last view
+        _check_output(output, "--out" if args.out else "output_file" if real else "--capture-dir")
     model = RobotModel.from_config(cfg.robot_config)
     if real:
         _warn_if_app_reads_elsewhere(cfg.robot_config, load_config(cfg.robot_config, RobotConfig).hand_eye_file,
                                      output)
-    with _devices(cfg, model, capture_dir, args.config.resolve().parent) as (robot, camera, safety_check):
-        start_q = cfg.start_q_rad if cfg.start_q_rad is not None else robot.joint_positions()
-        outcome = run_calibration(
-            robot, camera, model, board=cfg.board, start_q=start_q, poses=cfg.poses, detection=cfg.detection,
-            capture_dir=capture_dir, settle_s=cfg.settle_s if real else 0.0,
-            discard_frames=cfg.discard_frames if real else 0, frame_timeout_s=cfg.frame_timeout_s,
-            safety_check=safety_check, confirm=_ask if real and not args.yes else None,
-        )
+    try:
+        with _devices(cfg, model, capture_dir, args.config.resolve().parent) as (robot, camera, safety_check, true):
+            start_q = cfg.start_q_rad if cfg.start_q_rad is not None else robot.joint_positions()
+            outcome = run_calibration(
+                robot, camera, model, board=cfg.board, start_q=start_q, poses=cfg.poses, detection=cfg.detection,
+                capture_dir=capture_dir, settle_s=cfg.settle_s if real else 0.0,
+                discard_frames=cfg.discard_frames if real else 0, frame_timeout_s=cfg.frame_timeout_s,
+                safety_check=safety_check, confirm=_ask if real and not args.yes else None,
+                backend=cfg.backend, T_flange_camera_true=true,
+            )
+    except OperatorStop as stop:
+        print(f"hand-eye-calibrate: {stop}: the arm was stopped; the views taken so far are in {capture_dir}",
+              file=sys.stderr)
+        return stop.exit_code
     return _report(outcome, None if args.dry_run else output, cfg.detection)
 
 
 def _solve(args: argparse.Namespace) -> int:
     cfg = load_calibration_config(args.config)
+    output = None
+    if not args.dry_run:
+        output = _solve_output(args, cfg)
+        _check_output(output, "--out" if args.out else "output_file")
     outcome = solve_capture(args.capture_dir, cfg.detection)
-    return _report(outcome, None if args.dry_run else (args.out or cfg.output_file), cfg.detection)
+    return _report(outcome, output, cfg.detection)
 
 
 def _report(outcome: CalibrationOutcome, output: Path | None, detection: DetectionConfig) -> int:
@@ -216,6 +236,27 @@ def _report(outcome: CalibrationOutcome, output: Path | None, detection: Detecti
     return 0
 
 
+def _solve_output(args: argparse.Namespace, cfg: CalibrationConfig) -> Path:
+    """``--out``; else the config's output_file for a real-robot capture, else the capture folder."""
+    if args.out is not None:
+        return args.out.resolve()
+    backend = load_capture(args.capture_dir).backend
+    if backend == "real":
+        return cfg.output_file
+    folder = args.capture_dir.resolve()
+    print(f"{args.capture_dir} was captured by the {backend or 'unrecorded (older capture)'} backend: the result goes "
+          f"into {folder}, not the lab calibration {cfg.output_file}; pass --out to write elsewhere")
+    return folder / "hand_eye.yaml"
+
+
+def _check_output(path: Path, what: str) -> None:
+    """ConfigError naming the flag or key unless the result file can be written."""
+    try:
+        check_writable(path)
+    except OSError as exc:
+        raise ConfigError(f"the result {path} cannot be written: {exc.strerror}", source=what) from None
+
+
 def _warn_if_app_reads_elsewhere(robot_config: Path, hand_eye_file: Path | None, output: Path) -> None:
     reads = None if hand_eye_file is None else (robot_config.parent / hand_eye_file).resolve()
     if reads != output:
@@ -225,11 +266,11 @@ def _warn_if_app_reads_elsewhere(robot_config: Path, hand_eye_file: Path | None,
 
 @contextlib.contextmanager
 def _devices(cfg: CalibrationConfig, model, capture_dir: Path, config_dir: Path) -> Iterator[tuple]:
-    """Connected (robot behind the safety layer, camera, safety check) for the config's backend.
+    """Connected (robot behind the safety layer, camera, safety check, the mock's true mount or None).
 
     The mock's board texture is written into the capture folder; relative paths in ``mock.world`` are
     relative to ``config_dir`` (the calibration YAML's folder).  The gripper is not needed, so it is
-    neither connected nor moved.
+    neither connected nor moved.  An operator stop (signal) stops the arm before the devices disconnect.
     """
     from robot_app.app_config import load_app_config
     from robot_app.backends.factory import make_devices
@@ -247,8 +288,17 @@ def _devices(cfg: CalibrationConfig, model, capture_dir: Path, config_dir: Path)
     devices = make_devices(app, model)
     safety = SafetyLayer(model, app.safety, app.workspace)
     robot = GuardedRobot(devices.robot, safety)
+    true = devices.mock_world.T_flange_camera_true if cfg.backend == "mock" else None
     with robot, devices.camera:
-        yield robot, devices.camera, safety.violations
+        try:
+            yield robot, devices.camera, safety.violations, true
+        except OperatorStop:
+            hold()
+            try:
+                robot.stop()
+            except Exception:  # noqa: BLE001 - report the stop, whatever the robot says
+                log.exception("stopping the arm after the operator stop failed")
+            raise
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -259,7 +309,11 @@ def main(argv: list[str] | None = None) -> int:
 
     handlers = {"board": _board, "run": _run, "solve": _solve}
     try:
-        return handlers[args.command](args)
+        with stop_on_signals():
+            return handlers[args.command](args)
+    except OperatorStop as stop:  # outside the robot's motion (``_run`` reports those itself)
+        print(f"hand-eye-calibrate: {stop}", file=sys.stderr)
+        return stop.exit_code
     except ConfigError as exc:
         print(f"hand-eye-calibrate: config error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -269,6 +323,9 @@ def main(argv: list[str] | None = None) -> int:
     except (BackendError, SafetyViolation) as exc:
         # The devices are already disconnected (context managers); the arm stopped where the fault left it.
         print(f"hand-eye-calibrate: device fault, calibration stopped: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as exc:  # a file that could not be read or written after the checks (disk full, ...)
+        print(f"hand-eye-calibrate: {exc}", file=sys.stderr)
         return EXIT_FAILED
 
 

@@ -7,18 +7,20 @@ Hand-eye YAML (read by ``robot_app.kinematics.read_T_flange_camera``; only ``T_f
     quaternion_xyzw: [x, y, z, w]          (scalar last)
     method, pose_count, date, residuals, board_consistency, methods (every method's numbers), capture_dir
 
-A capture folder holds ``capture.yaml`` (board, intrinsics, the mount configured at capture time, one record
-per pose with its joints and flange pose) and per pose ``NNN_color.png`` (RGB saved as PNG) and
-``NNN_depth.png`` (uint16 mm).  ``capture.yaml`` is rewritten atomically after every pose, so an
-interrupted run leaves a solvable folder.
+A capture folder holds ``capture.yaml`` (board, intrinsics, the mount configured at capture time, the
+backend that took it (``mock`` or ``real``) and, for the mock, its true mount, one record per pose with
+its joints and flange pose, and why the run was interrupted if it was) and per pose ``NNN_color.png``
+(RGB saved as PNG) and ``NNN_depth.png`` (uint16 mm).  ``capture.yaml`` is rewritten atomically after
+every pose, so an interrupted run leaves a solvable folder.
 """
 
 from __future__ import annotations
 
 import datetime
 import stat
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -151,12 +153,22 @@ class CaptureRecord:
 
 @dataclass(frozen=True)
 class CaptureManifest:
-    """``capture.yaml``: what is needed to re-solve offline."""
+    """``capture.yaml``: what is needed to re-solve offline, and where the images came from.
+
+    Attributes:
+        backend: ``mock`` (simulated: its result must not become the lab's calibration) or ``real``;
+            None in captures older than this record (treated as "not known to be real").
+        T_flange_camera_true: the mock's true mount (4x4, metres), to report the calibration error.
+        interrupted: why the run stopped before its last pose (a signal, a device fault), if it did.
+    """
 
     board: BoardSpec
     intrinsics: CameraIntrinsics
     T_flange_camera_configured: list[list[float]]
     records: list[CaptureRecord] = field(default_factory=list)
+    backend: Literal["mock", "real"] | None = None
+    T_flange_camera_true: list[list[float]] | None = None
+    interrupted: str | None = None
 
 
 def read_color(folder: str | Path, record: CaptureRecord) -> NDArray[np.uint8]:
@@ -179,13 +191,15 @@ class CaptureWriter:
     """Saves every pose of a run into ``folder`` as it is taken."""
 
     def __init__(
-        self, folder: str | Path, board: BoardSpec, intrinsics: CameraIntrinsics, T_flange_camera_configured: ArrayLike
+        self, folder: str | Path, board: BoardSpec, intrinsics: CameraIntrinsics, T_flange_camera_configured: ArrayLike,
+        *, backend: Literal["mock", "real"] | None = None, T_flange_camera_true: ArrayLike | None = None,
     ) -> None:
         self.folder = Path(folder)
         if (self.folder / CAPTURE_FILE).exists():
             raise FileExistsError(f"{self.folder} already holds a capture; choose a new folder")
         self.folder.mkdir(parents=True, exist_ok=True)
-        self._manifest = CaptureManifest(board, intrinsics, _floats(T_flange_camera_configured), [])
+        true = None if T_flange_camera_true is None else _floats(T_flange_camera_true)
+        self._manifest = CaptureManifest(board, intrinsics, _floats(T_flange_camera_configured), [], backend, true)
         self._flush()
 
     @property
@@ -203,6 +217,11 @@ class CaptureWriter:
         self._manifest.records.append(record)
         self._flush()
         return record
+
+    def mark_interrupted(self, reason: str) -> None:
+        """Record in capture.yaml why the run stopped early (the poses taken so far stay solvable)."""
+        self._manifest = replace(self._manifest, interrupted=reason)
+        self._flush()
 
     def _flush(self) -> None:
         atomic_write_text(self.folder / CAPTURE_FILE, _dump(to_dict(self._manifest)), keep_backup=False)

@@ -78,6 +78,7 @@ def mock_app_config(
         base: an app config whose workspace (table frame) and safety limits to use; defaults otherwise.
         base_dir: folder that relative paths inside ``mock.world`` (e.g. ``scene_file``) are relative to.
     """
+    folder = Path(folder).resolve()  # the world reads these files back wherever the working directory is
     pps = mock.texture_px_per_square
     pitch = board.square_length_m / pps
     margin_px = round(mock.print_margin_m / pitch)

@@ -13,16 +13,17 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from calibration.board import BoardSpec
 from calibration.detection import BoardDetector, BoardObservation, DetectionConfig
 from calibration.io import CaptureWriter, load_capture, read_color
 from calibration.poses import PoseSetConfig, PoseSetPlan, SafetyCheck, generate_camera_poses, plan_pose_sequence
 from calibration.solve import DegeneratePoseSetError, HandEyeResult, check_pose_diversity, solve_hand_eye
-from estimator.geometry import transform_points
+from estimator.geometry import invert, rotation_angle, transform_points
 from robot_app.backends.base import Camera, CameraIntrinsics, RGBDFrame, Robot
 from robot_app.kinematics import RobotModel
 from robot_app.planning import check_limits, plan_joint_move
@@ -35,6 +36,7 @@ __all__ = [
     "MissingIntrinsicsError",
     "MotionRefusedError",
     "camera_intrinsics",
+    "mount_error",
     "run_calibration",
     "solve_capture",
     "solve_frames",
@@ -68,14 +70,26 @@ class FrameRecord:
     observation: BoardObservation
 
 
+def mount_error(T_estimated: ArrayLike, T_true: ArrayLike) -> tuple[float, float]:
+    """(translation [mm], rotation [deg]) between an estimated and the true ``T_flange_camera`` (4, 4)."""
+    E = invert(np.asarray(T_true, dtype=np.float64)) @ np.asarray(T_estimated, dtype=np.float64)
+    return 1000.0 * float(np.linalg.norm(E[:3, 3])), float(np.degrees(rotation_angle(E[:3, :3], np.eye(3))))
+
+
 @dataclass(frozen=True)
 class CalibrationOutcome:
-    """The solved calibration, per-frame outcomes, the pose-set plan (None offline) and the capture folder."""
+    """The solved calibration, per-frame outcomes, the pose-set plan (None offline) and the capture folder.
+
+    ``backend`` is where the images came from (None: an older capture that did not record it) and
+    ``T_flange_camera_true`` the mock's true mount (4, 4), None on the real robot.
+    """
 
     result: HandEyeResult
     frames: tuple[FrameRecord, ...]
     plan: PoseSetPlan | None
     capture_dir: Path
+    backend: Literal["mock", "real"] | None = None
+    T_flange_camera_true: NDArray[np.float64] | None = None
 
     def summary(self) -> str:
         """Multi-line text report: frames used/rejected, every method's residuals, the chosen method."""
@@ -89,6 +103,9 @@ class CalibrationOutcome:
         lines += ["", self.result.table(), "",
                   f"chosen: {best.method} (lowest score), T_flange_camera translation [mm] "
                   f"({t[0]:.2f}, {t[1]:.2f}, {t[2]:.2f})"]
+        if self.T_flange_camera_true is not None:
+            mm, deg = mount_error(best.T_flange_camera, self.T_flange_camera_true)
+            lines.append(f"error against the mock's true mount: {mm:.2f} mm, {deg:.3f} deg")
         return "\n".join(lines)
 
 
@@ -146,6 +163,8 @@ def run_calibration(
     frame_timeout_s: float = 5.0,
     safety_check: SafetyCheck | None = None,
     confirm: Callable[[str], bool] | None = None,
+    backend: Literal["mock", "real"],
+    T_flange_camera_true: ArrayLike | None = None,
 ) -> CalibrationOutcome:
     """Calibrate ``T_flange_camera`` with connected devices; the caller writes the result.
 
@@ -154,7 +173,8 @@ def run_calibration(
     detect), return to ``start_q``, solve.  After each settle, ``discard_frames`` frames are read and dropped so
     that the capture is not one the camera queued while the arm was moving.  ``confirm(message)`` is asked
     before the first motion and before the pose set is run (False aborts with CalibrationError); None means go
-    ahead.
+    ahead.  ``backend`` and (mock only) ``T_flange_camera_true`` go into ``capture.yaml``; any exception while
+    visiting the poses (an operator stop, a device fault) is recorded there as ``interrupted`` and re-raised.
 
     Raises:
         MissingIntrinsicsError, BoardNotVisibleError, MotionRefusedError, DegeneratePoseSetError,
@@ -209,22 +229,28 @@ def run_calibration(
         ) from None
     ask(f"visit {len(plan.poses)} calibration poses around the board")
 
-    writer = CaptureWriter(capture_dir, board, intrinsics, model.T_flange_camera)
+    writer = CaptureWriter(capture_dir, board, intrinsics, model.T_flange_camera, backend=backend,
+                           T_flange_camera_true=T_flange_camera_true)
     frames = []
-    for planned in plan.poses:
-        robot.execute(planned.trajectory)
-        frame = capture()
-        q = robot.joint_positions()
-        T_base_flange = model.fk(q, "flange")
-        record = writer.add(frame, q, T_base_flange)
-        obs = detector.observe(frame.color, intrinsics.K)
-        log.info("pose %d -> frame %d: %s", planned.index, record.index, obs.describe())
-        frames.append(FrameRecord(record.index, T_base_flange, obs))
-    if plan.return_trajectory is not None:
-        robot.execute(plan.return_trajectory)
-    else:
-        log.warning("the move back to the start pose fails the checks; the arm stays at the last pose")
-    return CalibrationOutcome(solve_frames(frames, board), tuple(frames), plan, Path(capture_dir))
+    try:
+        for planned in plan.poses:
+            robot.execute(planned.trajectory)
+            frame = capture()
+            q = robot.joint_positions()
+            T_base_flange = model.fk(q, "flange")
+            record = writer.add(frame, q, T_base_flange)
+            obs = detector.observe(frame.color, intrinsics.K)
+            log.info("pose %d -> frame %d: %s", planned.index, record.index, obs.describe())
+            frames.append(FrameRecord(record.index, T_base_flange, obs))
+        if plan.return_trajectory is not None:
+            robot.execute(plan.return_trajectory)
+        else:
+            log.warning("the move back to the start pose fails the checks; the arm stays at the last pose")
+    except BaseException as exc:
+        writer.mark_interrupted(f"{exc} ({type(exc).__name__}) after {len(frames)} of {len(plan.poses)} poses")
+        raise
+    true = None if T_flange_camera_true is None else np.asarray(T_flange_camera_true, dtype=np.float64)
+    return CalibrationOutcome(solve_frames(frames, board), tuple(frames), plan, Path(capture_dir), backend, true)
 
 
 def solve_capture(folder: str | Path, detection: DetectionConfig | None = None) -> CalibrationOutcome:
@@ -237,4 +263,6 @@ def solve_capture(folder: str | Path, detection: DetectionConfig | None = None) 
         FrameRecord(r.index, r.T_base_flange_array, detector.observe(read_color(folder, r), K))
         for r in manifest.records
     )
-    return CalibrationOutcome(solve_frames(frames, manifest.board), frames, None, folder)
+    true = manifest.T_flange_camera_true
+    return CalibrationOutcome(solve_frames(frames, manifest.board), frames, None, folder, manifest.backend,
+                              None if true is None else np.asarray(true, dtype=np.float64))

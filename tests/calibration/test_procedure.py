@@ -58,7 +58,8 @@ def _calibrate(model, rig: _Rig, camera: Camera, capture_dir: Path, poses=FIFTEE
     with rig.robot, camera:
         return run_calibration(rig.robot, camera, model, board=BOARD, start_q=model.home_q, poses=poses,
                                detection=detection or DetectionConfig(), capture_dir=capture_dir, settle_s=0.0,
-                               safety_check=rig.safety.violations, **kwargs)
+                               safety_check=rig.safety.violations, backend="mock",
+                               T_flange_camera_true=rig.T_flange_camera_true, **kwargs)
 
 
 def _error(T_est, T_true):
@@ -158,7 +159,7 @@ def test_degenerate_pose_set_is_refused_before_moving(model, tmp_path):
     with refused, rig.robot, rig.devices.camera:
         run_calibration(rig.robot, rig.devices.camera, model, board=BOARD, start_q=model.home_q, poses=FIFTEEN,
                         detection=DetectionConfig(), capture_dir=tmp_path / "c", settle_s=0.0,
-                        safety_check=lambda traj: next(allowed, ["blocked"]))
+                        safety_check=lambda traj: next(allowed, ["blocked"]), backend="mock")
     assert not (tmp_path / "c").exists()
     assert len(rig.devices.mock_world.executed) == 1  # only the move to the start pose
 

@@ -1,7 +1,8 @@
 """A real signal in the middle of a real (mock, real-time) run ends it like an operator stop.
 
 clutter-removal: SAFE_STOP with stop reason OPERATOR_STOP and the signal in the log, the arm stopped, summary.json
-and report.html written, exit code 128 + signal.  No traceback.
+and report.html written, exit code 128 + signal.  hand-eye-calibrate run: the arm stopped, capture.yaml says where
+the run stopped, the same exit codes.  No traceback either way.
 """
 
 from __future__ import annotations
@@ -68,3 +69,33 @@ def test_clutter_removal_stops_safely_on_a_signal(tmp_path, sig):
     assert (summary["final_state"], summary["stop_reason"], summary["stop_signal"], summary["exit_code"]) == \
         ("SAFE_STOP", "OPERATOR_STOP", name, 128 + sig)
     assert (run_dir / "report.html").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_hand_eye_run_stops_safely_on_sighup(tmp_path):
+    data = yaml.safe_load((REPO / "configs" / "calibration" / "cr5_d435.yaml").read_text())
+    data["robot_config"] = str(REPO / "configs" / "robot" / "cr5.yaml")
+    data["app_config"] = str(REPO / "configs" / "app" / "cr5_d435.yaml")
+    data["mock"]["world"]["time_scale"] = 1.0
+    config = tmp_path / "calib.yaml"
+    config.write_text(yaml.safe_dump(data))
+    capture = tmp_path / "capture"
+
+    def poses_taken() -> int:
+        try:
+            return len(yaml.safe_load((capture / "capture.yaml").read_text())["records"])
+        except (OSError, TypeError, KeyError):
+            return 0
+
+    proc = subprocess.Popen([sys.executable, "-m", "calibration.cli", "run", "--config", str(config), "--backend",
+                             "mock", "--capture-dir", str(capture)], cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    _wait_for(lambda: poses_taken() >= 2, proc, "two calibration views")
+    proc.send_signal(signal.SIGHUP)
+    out, err = proc.communicate(timeout=TIMEOUT_S)
+    assert proc.returncode == 129, (out, err)
+    assert "Traceback" not in err and f"operator stop (SIGHUP): the arm was stopped; the views taken so far are " \
+        f"in {capture}" in err
+    manifest = yaml.safe_load((capture / "capture.yaml").read_text())
+    assert "operator stop (SIGHUP)" in manifest["interrupted"] and manifest["backend"] == "mock"
+    assert not (capture / "hand_eye.yaml").exists()
