@@ -20,13 +20,15 @@ Example:
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import stat
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO
 
-__all__ = ["TEMP_SUFFIX", "atomic_write", "atomic_write_text", "fsync_dir", "temp_path", "temp_writer_pid"]
+__all__ = ["TEMP_SUFFIX", "atomic_write", "atomic_write_text", "check_writable", "fsync_dir", "temp_path",
+           "temp_writer_pid"]
 
 TEMP_SUFFIX = ".part"
 
@@ -95,6 +97,27 @@ def atomic_write(path: str | Path, content: Content, *, mode: int | None = None)
         raise
     fsync_dir(path.parent)
     return path
+
+
+def check_writable(path: str | Path) -> None:
+    """Raise OSError (naming ``path``) unless :func:`atomic_write` could write ``path`` now.
+
+    Creates missing parent folders and a temporary file beside ``path`` (removed at once): the real
+    test, right for root and on read-only file systems alike.  An existing read-only file counts as
+    not writable (someone protected it).  Use it before work that is long or moves a robot.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
+    if path.exists() and not os.access(path, os.W_OK):
+        raise PermissionError(errno.EACCES, "the file is read-only", str(path))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(temp_path(path), os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except OSError as exc:
+        raise type(exc)(exc.errno, f"cannot write there ({exc.strerror})", str(path)) from None
+    os.close(fd)
+    os.unlink(temp_path(path))
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:

@@ -8,7 +8,7 @@
 * ``summary.json`` and ``report.html`` (see ``robot_app.report``).
 
 Every file but the events is written with ``estimator.io.atomic_write`` (temporary file, fsync,
-rename, folder fsync); ``atomic_write_text`` is re-exported here for the report.
+rename, folder fsync).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import numpy as np
 from estimator.grasp import GraspSet
 from estimator.io import atomic_write, atomic_write_text
 
-__all__ = ["RunLog", "atomic_write_text", "read_events"]
+__all__ = ["RunLog", "read_events"]
 
 
 def _jsonable(value: Any) -> Any:
