@@ -81,10 +81,21 @@ def load_yaml(path: str | Path) -> Any:
         raise ConfigError(f"cannot read file ({exc.strerror})", source=str(path)) from exc
     except UnicodeDecodeError as exc:
         raise ConfigError(f"not a YAML text file (not UTF-8 at byte {exc.start})", source=str(path)) from None
+    if "\x00" in text:
+        raise ConfigError(f"not a YAML text file (NUL byte at offset {text.index(chr(0))})", source=str(path))
     try:
         return yaml.load(text, Loader=_StrictLoader)
     except yaml.YAMLError as exc:
-        raise ConfigError(f"invalid YAML: {exc}", source=str(path)) from exc
+        raise ConfigError(f"invalid YAML: {_one_line(exc)}", source=str(path)) from exc
+
+
+def _one_line(exc: yaml.YAMLError) -> str:
+    """PyYAML's multi-line message as one line: the problem and where (1-based line, column)."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None)
+    if problem and mark is not None:
+        return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
+    return " ".join(str(exc).split())
 
 
 def resolve_path(path: str | Path | None, base_dir: str | Path | None) -> Path | None:

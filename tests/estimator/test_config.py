@@ -74,7 +74,11 @@ def test_missing_file_and_bad_yaml(tmp_path):
         load_config(tmp_path / "nope.yaml", Outer)
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: [unclosed\n")
-    with pytest.raises(ConfigError, match=f"{bad}: invalid YAML"):
+    with pytest.raises(ConfigError, match=f"{bad}: invalid YAML") as info:
+        load_config(bad, Outer)
+    assert "\n" not in str(info.value) and "line 2, column 1" in str(info.value)
+    bad.write_bytes(b"name: a\x00\x01")  # valid UTF-8, but binary
+    with pytest.raises(ConfigError, match=f"{bad}: not a YAML text file \\(NUL byte at offset 7\\)"):
         load_config(bad, Outer)
 
 
