@@ -22,9 +22,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from _results import write_section  # noqa: E402
 
-from estimator.data.layout import split_scenes  # noqa: E402
+from estimator.data.layout import SPLITS_HELP, resolve_splits, split_scenes  # noqa: E402
 from estimator.data.reader import GraspNetReader  # noqa: E402
-from estimator.evaluate import EvalConfig, SplitResult, _load_splits, evaluate_scenes  # noqa: E402
+from estimator.evaluate import EvalConfig, SplitResult, evaluate_scenes  # noqa: E402
 from estimator.inference import load  # noqa: E402
 from estimator.train.predict import predict_frames  # noqa: E402
 
@@ -32,7 +32,7 @@ from estimator.train.predict import predict_frames  # noqa: E402
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", type=Path, required=True)
-    parser.add_argument("--splits", default="graspnet")
+    parser.add_argument("--splits", default=None, help=SPLITS_HELP)
     parser.add_argument("--checkpoint", type=Path, action="append", required=True)
     parser.add_argument("--split", nargs="+", default=["test_seen", "test_novel"])
     parser.add_argument("--anns", nargs="+", type=int, default=[0, 8, 16, 24], help="views of each scene")
@@ -40,7 +40,7 @@ def main() -> int:
     parser.add_argument("--contact-model", choices=["sdf", "mesh"], default="sdf",
                         help="force-closure contacts: sdf (graspnetAPI's, needs the models' textured.sdf) or mesh")
     args = parser.parse_args()
-    splits = _load_splits(args.splits)
+    splits, _ = resolve_splits(args.splits, args.data)
     reader = GraspNetReader(args.data)
     rows = []
     t0 = time.perf_counter()

@@ -56,7 +56,7 @@ from estimator.analysis import (
     table_grid_points,
 )
 from estimator.config import ConfigError, check
-from estimator.data.layout import GRASPNET_SPLITS, load_splits, split_scenes
+from estimator.data.layout import SPLITS_HELP, resolve_splits, split_scenes
 from estimator.data.reader import DatasetFileError, GraspNetReader
 from estimator.geometry import invert, transform_points
 from estimator.grasp import GRASPNET_ROW, GraspSet
@@ -424,11 +424,6 @@ def _write_outputs(out: Path, results: list[SplitResult], cfg: EvalConfig) -> No
     plt.close(fig)
 
 
-def _load_splits(arg: str) -> dict[str, tuple[int, int]]:
-    """``graspnet`` (GraspNet-1Billion's splits) or a YAML with a ``splits`` mapping."""
-    return dict(GRASPNET_SPLITS) if arg == "graspnet" else load_splits(arg)
-
-
 def _ranges(ids: Sequence[int]) -> str:
     """Sorted scene ids as compact ranges: ``0-71, 84``."""
     runs: list[list[int]] = []
@@ -438,16 +433,6 @@ def _ranges(ids: Sequence[int]) -> str:
         else:
             runs.append([s, s])
     return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in runs) if runs else "none"
-
-
-def _choose_splits(arg: str | None, reader: GraspNetReader) -> tuple[dict[str, tuple[int, int]], str]:
-    """The splits to use and where they came from: ``--splits``, else the dataset's ``splits.yaml``, else GraspNet's."""
-    if arg is not None:
-        return _load_splits(arg), f"--splits {arg}"
-    own = reader.splits()
-    if own is not None:
-        return own, str(reader.layout.splits_path)
-    return dict(GRASPNET_SPLITS), "GraspNet-1Billion's splits (the dataset has no splits.yaml)"
 
 
 def _check_out(out: Path) -> None:
@@ -466,9 +451,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--data", required=True, type=Path, help="dataset root in the GraspNet layout")
     parser.add_argument("--split", nargs="+", default=None,
                         help="split name(s); default: every split except 'train' (and 'test', a union)")
-    parser.add_argument("--splits", default=None, help=
-                        "'graspnet' (GraspNet-1Billion's) or a YAML with a 'splits' mapping (configs/data/*.yaml); "
-                             "default: DATA/splits.yaml (grasp-datagen writes it), else 'graspnet'")
+    parser.add_argument("--splits", default=None, help=SPLITS_HELP)
     parser.add_argument("--camera", default="realsense", choices=["realsense", "kinect"])
     parser.add_argument("--anns", nargs="*", type=int, default=None, help="annotation ids (default: all)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: DUMP/eval)")
@@ -477,7 +460,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = args.out or args.dump / "eval"
     try:
         reader = GraspNetReader(args.data, camera=args.camera)
-        splits, origin = _choose_splits(args.splits, reader)
+        splits, origin = resolve_splits(args.splits, args.data)
         names = args.split or [n for n in splits if n not in ("train", "test")]
         present = set(reader.scene_ids())
         for name in names:

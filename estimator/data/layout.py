@@ -27,7 +27,7 @@ from typing import Literal
 from estimator.config import ConfigError, load_yaml
 
 __all__ = ["CAMERAS", "GRASPNET_SPLITS", "LAYOUT", "MANIFEST_FILE", "SPLITS_FILE", "GraspNetLayout", "LayoutEntry",
-           "load_splits", "split_scenes"]
+           "SPLITS_HELP", "load_splits", "resolve_splits", "split_scenes"]
 
 CAMERAS = ("realsense", "kinect")
 
@@ -63,6 +63,29 @@ def load_splits(path: str | Path) -> dict[str, tuple[int, int]]:
             raise ConfigError(f"must be [first, last] scene ids, got {rng!r}", source=str(path), key=f"splits.{name}")
         out[str(name)] = (rng[0], rng[1])
     return out
+
+
+SPLITS_HELP = ("'graspnet' (GraspNet-1Billion's) or a YAML with a 'splits' mapping (configs/data/*.yaml); "
+               "default: DATA/splits.yaml (grasp-datagen writes it), else 'graspnet'")
+
+
+def resolve_splits(arg: str | None, root: str | Path) -> tuple[dict[str, tuple[int, int]], str]:
+    """The scene splits of the dataset at ``root`` and where they came from, for every ``--splits`` flag.
+
+    ``arg`` (``graspnet`` or a YAML with a ``splits`` mapping) wins; without it the dataset's own
+    ``splits.yaml`` (written by grasp-datagen), else GraspNet-1Billion's splits.
+
+    Raises:
+        ConfigError: a malformed splits file (file and key named).
+    """
+    if arg == "graspnet":
+        return dict(GRASPNET_SPLITS), "--splits graspnet"
+    if arg is not None:
+        return load_splits(arg), f"--splits {arg}"
+    own = GraspNetLayout(root).splits_path
+    if own.is_file():
+        return load_splits(own), str(own)
+    return dict(GRASPNET_SPLITS), "GraspNet-1Billion's splits (the dataset has no splits.yaml)"
 
 
 def split_scenes(name: str, splits: dict[str, tuple[int, int]]) -> list[int]:

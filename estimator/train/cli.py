@@ -37,7 +37,7 @@ import torch.distributed as dist
 import yaml
 
 from estimator.config import ConfigError, from_dict, load_yaml
-from estimator.data.layout import split_scenes
+from estimator.data.layout import SPLITS_HELP, resolve_splits, split_scenes
 from estimator.data.reader import DatasetFileError
 from estimator.model.checkpoint import CheckpointError
 from estimator.model.config import EstimatorConfig
@@ -95,8 +95,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many steps in all")
     p.add_argument("--time-budget-min", type=float, default=None,
                    help="stop (with a checkpoint) after this many minutes of this invocation")
-    p.add_argument("--splits", default="graspnet",
-                   help="'graspnet' (real dataset) or a preset YAML with a 'splits' mapping (configs/data/*.yaml)")
+    p.add_argument("--splits", default=None, help=SPLITS_HELP)
     p.add_argument("--train-split", default="train", help="split to train on (default: train)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda (cuda:LOCAL_RANK under torchrun) or cuda:N")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
@@ -110,7 +109,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             _parser().error(f"{flag} must be > 0, got {value}")
     if args.time_budget_min is not None and not args.time_budget_min > 0:
         _parser().error(f"--time-budget-min must be > 0, got {args.time_budget_min}")
-    from estimator.evaluate import _load_splits
     from estimator.train.trainer import Trainer
 
     if args.threads is not None:
@@ -126,7 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if device.startswith("cuda"):
                 torch.cuda.set_device(torch.device(device))
             dist.init_process_group(backend=backend)
-        splits = _load_splits(args.splits)
+        splits, _ = resolve_splits(args.splits, args.data)
         train_scenes = split_scenes(args.train_split, splits)
         val_split = config.train.val_split
         val_scenes = split_scenes(val_split, splits) if val_split in splits and config.train.val_frames else []

@@ -28,7 +28,7 @@ import numpy as np
 from tqdm import tqdm
 
 from estimator.config import ConfigError
-from estimator.data.layout import split_scenes
+from estimator.data.layout import SPLITS_HELP, resolve_splits, split_scenes
 from estimator.data.pairs import ViewPolicy, choose_aux_view, relative_pose
 from estimator.data.reader import DatasetFileError, GraspNetReader, WorkspaceConfig
 from estimator.evaluate import dump_path
@@ -89,15 +89,13 @@ def write_pairs_csv(path: Path, rows: Sequence[dict[str, float]]) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from estimator.evaluate import _load_splits  # noqa: PLC0415
     from estimator.inference import load
 
     parser = argparse.ArgumentParser(prog="grasp-predict", description=__doc__.split("\n\n")[0])
     parser.add_argument("--checkpoint", required=True, type=Path, help="a checkpoint written by grasp-train")
     parser.add_argument("--data", required=True, type=Path, help="dataset root in the GraspNet layout")
     parser.add_argument("--split", required=True, help="split name, e.g. test_seen")
-    parser.add_argument("--splits", default="graspnet",
-                        help="'graspnet' (real dataset) or a preset YAML with a 'splits' mapping (configs/data/*.yaml)")
+    parser.add_argument("--splits", default=None, help=SPLITS_HELP)
     parser.add_argument("--out", required=True, type=Path, help="dump root (scene_XXXX/{camera}/NNNN.npy)")
     parser.add_argument("--aux-policy", choices=["uniform", "fixed"], default="uniform",
                         help="uniform: any other view, seeded (the paper's protocol); fixed: the next view")
@@ -109,7 +107,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.seed < 0:
         parser.error(f"--seed must be >= 0, got {args.seed}")
     try:
-        splits = _load_splits(args.splits)
+        splits, _ = resolve_splits(args.splits, args.data)
         scenes = split_scenes(args.split, splits)
         reader = GraspNetReader(args.data, camera=args.camera)
         frames = [(s, a) for s in scenes for a in (args.anns if args.anns is not None else reader.ann_ids(s))]

@@ -9,7 +9,8 @@ import pytest
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from estimator.data.layout import LAYOUT, GraspNetLayout
+from estimator.config import ConfigError
+from estimator.data.layout import GRASPNET_SPLITS, LAYOUT, GraspNetLayout, resolve_splits
 from estimator.data.pairs import PairConfig, make_pair
 from estimator.data.reader import (
     DatasetFileError,
@@ -239,3 +240,17 @@ def test_missing_and_corrupt_files_are_named(tmp_path):
         reader.grasp_label(obj)
     with pytest.raises(DatasetFileError, match="dataset root does not exist"):
         GraspNetReader(tmp_path / "nowhere")
+
+
+def test_splits_come_from_the_flag_else_the_dataset_else_graspnet(tmp_path):
+    splits, origin = resolve_splits(None, tmp_path)
+    assert splits == GRASPNET_SPLITS and origin == "GraspNet-1Billion's splits (the dataset has no splits.yaml)"
+    (tmp_path / "splits.yaml").write_text("splits:\n  train: [0, 3]\n  test_seen: [4, 5]\n")
+    assert resolve_splits(None, tmp_path) == ({"train": (0, 3), "test_seen": (4, 5)}, str(tmp_path / "splits.yaml"))
+    assert resolve_splits("graspnet", tmp_path)[0] == GRASPNET_SPLITS
+    preset = tmp_path / "preset.yaml"
+    preset.write_text("splits:\n  train: [0, 0]\n")
+    assert resolve_splits(str(preset), tmp_path) == ({"train": (0, 0)}, f"--splits {preset}")
+    preset.write_text("splits:\n  train: [3, 1]\n")
+    with pytest.raises(ConfigError, match=r"preset.yaml: splits.train: must be \[first, last\]"):
+        resolve_splits(str(preset), tmp_path)
