@@ -74,26 +74,28 @@ def cylinder_group(
         if generator is None:
             generator = torch.Generator(device=points.device).manual_seed(0)
         # one random rank per point: restricted to any cylinder it is a uniform permutation
-        order = torch.rand(B, N, 1, device=points.device, dtype=points.dtype, generator=generator)
+        order = torch.rand(B, N, 1, device=points.device, dtype=points.dtype, generator=generator).view(B, 1, N)
     else:
-        order = torch.arange(N, device=points.device, dtype=points.dtype).view(1, N, 1)
+        order = torch.arange(N, device=points.device, dtype=points.dtype).view(1, 1, N)
     indices, valids = [], []
     with torch.no_grad():
+        # homogeneous points (B, 4, N): q = [R^T | -R^T c] [p; 1] for every (seed, point) pair is one GEMM,
+        # laid out (B, seeds, 3, N) so that the selection below runs along contiguous rows of N
+        points_h = torch.cat([points, points.new_ones(B, N, 1)], dim=2).transpose(1, 2)
         for s in range(0, M, step):
-            R = rotations[:, s : s + step]  # (B, m, 3, 3)
-            m = R.shape[1]
-            # q = R^T (p - c) for every (point, seed) pair as one GEMM: p^T [R_1 | ... | R_m] - c^T R
-            pq = torch.bmm(points, R.permute(0, 2, 1, 3).reshape(B, 3, 3 * m)).view(B, N, m, 3)
-            q = pq - torch.matmul(centers[:, s : s + step].unsqueeze(2), R).view(B, 1, m, 3)
-            radial = q[..., 1] ** 2 + q[..., 2] ** 2
-            inside = (q[..., 0] > cylinder.hmin_m) & (q[..., 0] < cylinder.hmax_m) & (radial < cylinder.radius_m**2)
+            Rt = rotations[:, s : s + step].transpose(2, 3)  # (B, m, 3, 3)
+            m = Rt.shape[1]
+            A = torch.cat([Rt, -(Rt @ centers[:, s : s + step].unsqueeze(-1))], dim=3).reshape(B, 3 * m, 4)
+            qx, qy, qz = torch.bmm(A, points_h).view(B, m, 3, N).unbind(dim=2)  # each (B, m, N)
+            radial = torch.addcmul(qy * qy, qz, qz)
+            inside = (radial < cylinder.radius_m**2) & (qx > cylinder.hmin_m) & (qx < cylinder.hmax_m)
             if point_mask is not None:
-                inside &= point_mask.unsqueeze(2)
+                inside &= point_mask.unsqueeze(1)
             # |p - c|^2 = |q|^2: rotations keep distances
-            key = radial + q[..., 0] ** 2 if selection == "nearest" else order.expand_as(inside)
-            value, index = key.masked_fill(~inside, float("inf")).topk(k, dim=1, largest=False, sorted=True)
-            indices.append(index.transpose(1, 2))
-            valids.append(torch.isfinite(value).transpose(1, 2))
+            key = torch.addcmul(radial, qx, qx) if selection == "nearest" else order
+            value, index = torch.where(inside, key, float("inf")).topk(k, dim=2, largest=False, sorted=True)
+            indices.append(index)
+            valids.append(torch.isfinite(value))
         index = torch.cat(indices, dim=1)
         valid = torch.cat(valids, dim=1)
         if k < num_neighbors:
