@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -14,6 +15,9 @@ __all__ = ["CloudCrop", "CylinderGroup", "SharedMLP", "cylinder_group"]
 
 # Elements of the (B, seeds, N) inside-test evaluated at once; bounds the grouping's memory.
 _CHUNK_ELEMENTS = 1 << 21
+# Seeds x points from which CPU grouping tests each seed only against the points near its grid cell;
+# below it the per-cell loop costs more than it saves (measured at 256 x 4096).
+_BLOCKED_MIN_PAIRS = 1 << 22
 
 
 @dataclass
@@ -68,44 +72,78 @@ def cylinder_group(
     """
     B, N, _ = points.shape
     M = centers.shape[1]
-    k = min(num_neighbors, N)
-    step = max(1, _CHUNK_ELEMENTS // max(1, B * N))
     if selection == "random":
         if generator is None:
             generator = torch.Generator(device=points.device).manual_seed(0)
         # one random rank per point: restricted to any cylinder it is a uniform permutation
-        order = torch.rand(B, N, 1, device=points.device, dtype=points.dtype, generator=generator).view(B, 1, N)
+        order = torch.rand(B, N, device=points.device, dtype=points.dtype, generator=generator)
     else:
-        order = torch.arange(N, device=points.device, dtype=points.dtype).view(1, 1, N)
-    indices, valids = [], []
+        order = torch.arange(N, device=points.device, dtype=points.dtype).expand(B, N)
+    # every point inside a seed's cylinder lies within `reach` of the seed
+    reach = math.sqrt(cylinder.radius_m**2 + max(cylinder.hmin_m**2, cylinder.hmax_m**2))
+    index = torch.zeros(B, M, num_neighbors, dtype=torch.long, device=points.device)
+    valid = torch.zeros(B, M, num_neighbors, dtype=torch.bool, device=points.device)
     with torch.no_grad():
-        # homogeneous points (B, 4, N): q = [R^T | -R^T c] [p; 1] for every (seed, point) pair is one GEMM,
-        # laid out (B, seeds, 3, N) so that the selection below runs along contiguous rows of N
-        points_h = torch.cat([points, points.new_ones(B, N, 1)], dim=2).transpose(1, 2)
-        for s in range(0, M, step):
-            Rt = rotations[:, s : s + step].transpose(2, 3)  # (B, m, 3, 3)
-            m = Rt.shape[1]
-            A = torch.cat([Rt, -(Rt @ centers[:, s : s + step].unsqueeze(-1))], dim=3).reshape(B, 3 * m, 4)
-            qx, qy, qz = torch.bmm(A, points_h).view(B, m, 3, N).unbind(dim=2)  # each (B, m, N)
-            radial = torch.addcmul(qy * qy, qz, qz)
-            inside = (radial < cylinder.radius_m**2) & (qx > cylinder.hmin_m) & (qx < cylinder.hmax_m)
-            if point_mask is not None:
-                inside &= point_mask.unsqueeze(1)
-            # |p - c|^2 = |q|^2: rotations keep distances
-            key = torch.addcmul(radial, qx, qx) if selection == "nearest" else order
-            value, index = torch.where(inside, key, float("inf")).topk(k, dim=2, largest=False, sorted=True)
-            indices.append(index)
-            valids.append(torch.isfinite(value))
-        index = torch.cat(indices, dim=1)
-        valid = torch.cat(valids, dim=1)
-        if k < num_neighbors:
-            pad = num_neighbors - k
-            index = torch.cat([index, index.new_zeros(B, M, pad)], dim=2)
-            valid = torch.cat([valid, valid.new_zeros(B, M, pad)], dim=2)
+        for b in range(B):
+            allowed = None if point_mask is None else point_mask[b]
+            if points.device.type == "cpu" and M * N >= _BLOCKED_MIN_PAIRS:
+                # large CPU problems: the seeds of each cell of a (2 reach)^3 grid are tested only
+                # against the points within `reach` of that cell (about 2.5x less CPU time at 15000
+                # points x 1024 seeds); small ones and GPUs test all points in one pass
+                size = 2.0 * reach
+                cells, seed_cell = torch.unique(torch.floor(centers[b] / size).long(), dim=0, return_inverse=True)
+                blocks = []
+                for u in range(len(cells)):
+                    lo = cells[u].to(points.dtype) * size - reach
+                    near = ((points[b] >= lo) & (points[b] <= lo + size + 2 * reach)).all(dim=1)
+                    blocks.append(((seed_cell == u).nonzero().squeeze(1),
+                                   (near if allowed is None else near & allowed).nonzero().squeeze(1)))
+            else:
+                all_points = torch.arange(N, device=points.device)
+                blocks = [(torch.arange(M, device=points.device),
+                           all_points if allowed is None else all_points[allowed])]
+            for seeds, cand in blocks:
+                index[b, seeds], valid[b, seeds] = _select_in_cylinders(
+                    points[b, cand], order[b, cand], centers[b, seeds], rotations[b, seeds], cylinder, selection,
+                    cand, num_neighbors)
         # empty slots take the first hit (slot 0, valid whenever the cylinder is not empty)
         index = torch.where(valid, index, index[..., :1] * valid[..., :1])
     local = torch.matmul(gather_points(points, index) - centers.unsqueeze(2), rotations)
     return CylinderGroup(index=index, valid=valid, local=local)
+
+
+def _select_in_cylinders(
+    points: torch.Tensor, order: torch.Tensor, centers: torch.Tensor, rotations: torch.Tensor,
+    cylinder: CylinderConfig, selection: NeighborSelection, point_ids: torch.Tensor, K: int,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The dense inside-test of m seeds against P candidate points of one cloud.
+
+    points (P, 3), order (P,) selection rank, centers (m, 3), rotations (m, 3, 3), point_ids (P,)
+    the candidates' indices in the cloud -> (index (m, K) cloud indices of the chosen points,
+    valid (m, K)); slots past the hits are invalid with index 0.
+    """
+    P, m = len(points), len(centers)
+    index_out = point_ids.new_zeros(m, K)
+    valid_out = torch.zeros(m, K, dtype=torch.bool, device=points.device)
+    if P == 0 or m == 0:
+        return index_out, valid_out
+    k = min(K, P)
+    # homogeneous points (4, P): q = [R^T | -R^T c] [p; 1] for every (seed, point) pair is one GEMM,
+    # laid out (seeds, 3, P) so that the selection runs along contiguous rows
+    points_h = torch.cat([points, points.new_ones(P, 1)], dim=1).T
+    step = max(1, _CHUNK_ELEMENTS // P)
+    for s in range(0, m, step):
+        Rt = rotations[s : s + step].transpose(1, 2)  # (m', 3, 3)
+        A = torch.cat([Rt, -(Rt @ centers[s : s + step].unsqueeze(-1))], dim=2).reshape(-1, 4)
+        qx, qy, qz = (A @ points_h).view(-1, 3, P).unbind(dim=1)  # each (m', P)
+        radial = torch.addcmul(qy * qy, qz, qz)
+        inside = (radial < cylinder.radius_m**2) & (qx > cylinder.hmin_m) & (qx < cylinder.hmax_m)
+        # |p - c|^2 = |q|^2: rotations keep distances
+        key = torch.addcmul(radial, qx, qx) if selection == "nearest" else order.expand_as(inside)
+        value, slot = torch.where(inside, key, float("inf")).topk(k, dim=1, largest=False, sorted=True)
+        index_out[s : s + step, :k] = point_ids[slot]
+        valid_out[s : s + step, :k] = torch.isfinite(value)
+    return index_out, valid_out
 
 
 class SharedMLP(nn.Module):

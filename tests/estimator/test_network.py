@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from estimator.geometry import generate_views, make_transform, rot_x, rot_z, viewpoint_to_rotation
+from estimator.model import grouping
 from estimator.model.alignment import similarity_align
 from estimator.model.attention import AlternatingAttention, PooledFusion, PositionalEmbedding, cylindrical_coordinates
 from estimator.model.config import CylinderConfig, EstimatorConfig, load_estimator_config
@@ -142,6 +143,29 @@ def test_grouping_returns_exactly_the_points_inside_the_cylinder(selection):
         assert len(expected) > 5
         assert len(got) == len(set(got)) and set(got) == expected
         np.testing.assert_allclose(group.local[0, m, 0].numpy(), (points[got[0]] - centers[m]) @ R[m], atol=1e-12)
+
+
+@pytest.mark.parametrize("selection", ["random", "nearest", "index_order"])
+def test_grid_blocked_grouping_equals_the_one_pass_test(monkeypatch, selection):
+    # seeds spread over many (2 reach)^3 cells, some at cell borders, and a point mask
+    rng = np.random.default_rng(7)
+    cyl = CylinderConfig()
+    points = torch.tensor(rng.uniform([-0.3, -0.2, 0.0], [0.3, 0.2, 0.15], size=(2, 3000, 3)), dtype=torch.float32)
+    centers = torch.cat([points[:, :40], torch.tensor([[[0.128, 0.0, 0.0], [0.0, -0.128, 0.064]]] * 2)], dim=1)
+    R = torch.tensor(viewpoint_to_rotation(rng.normal(size=(42, 3)), rng.uniform(0, np.pi, 42)),
+                     dtype=torch.float32).expand(2, 42, 3, 3)
+    mask = torch.tensor(rng.uniform(size=(2, 3000)) < 0.8)
+    monkeypatch.setattr(grouping, "_BLOCKED_MIN_PAIRS", 1 << 62)
+    dense = cylinder_group(points, centers, R, 8, cyl, selection, point_mask=mask)
+    every = cylinder_group(points, centers, R, 3000, cyl, selection, point_mask=mask)
+    monkeypatch.setattr(grouping, "_BLOCKED_MIN_PAIRS", 0)
+    blocked = cylinder_group(points, centers, R, 8, cyl, selection, point_mask=mask)
+    assert torch.equal(blocked.index, dense.index) and torch.equal(blocked.valid, dense.valid)
+    assert 0.1 < dense.valid.float().mean() < 1.0  # full, partial and empty cylinders
+    for b, m in ((0, 3), (1, 40), (1, 41)):  # every point inside, and only those, in the masked cloud
+        inside = _inside_numpy(points[b].double().numpy(), centers[b, m].double().numpy(), R[b, m].double().numpy(),
+                               cyl) & set(np.flatnonzero(mask[b].numpy()).tolist())
+        assert set(every.index[b, m][every.valid[b, m]].tolist()) == inside
 
 
 def test_grouping_selection_nearest_vs_index_order_and_padding():
