@@ -33,7 +33,7 @@ from estimator.data.reader import GraspNetReader  # noqa: E402
 from estimator.evaluate import dump_path, evaluate_scenes  # noqa: E402
 from estimator.geometry import generate_views, viewpoint_to_rotation  # noqa: E402
 from estimator.grasp import GraspSet  # noqa: E402
-from estimator.synthetic.datagen import generate, load_preset  # noqa: E402
+from sim.datagen import generate, load_preset  # noqa: E402
 
 
 def _size_mb(root: Path) -> float:

@@ -58,7 +58,7 @@ from estimator.data.reader import GraspNetReader  # noqa: E402
 from estimator.evaluate import EvalConfig, FrameResult, SplitResult, dump_path, evaluate_scenes  # noqa: E402
 from estimator.geometry import generate_views, transform_points, viewpoint_to_rotation  # noqa: E402
 from estimator.grasp import GraspSet  # noqa: E402
-from estimator.synthetic.datagen import load_preset  # noqa: E402
+from sim.datagen import load_preset  # noqa: E402
 
 REQUIREMENTS = Path(__file__).with_name("graspnetapi-requirements.txt")
 WORKER = Path(__file__).with_name("_graspnetapi_worker.py")

@@ -30,7 +30,7 @@ from _results import write_section  # noqa: E402
 from estimator.analysis import AnalysisConfig, AnalysisScene, analyze, min_friction  # noqa: E402
 from estimator.geometry import generate_views, viewpoint_to_rotation  # noqa: E402
 from estimator.gripper import load_gripper  # noqa: E402
-from estimator.synthetic import (  # noqa: E402
+from sim import (  # noqa: E402
     ObjectLibrary,
     PinholeCamera,
     SceneConfig,

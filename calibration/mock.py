@@ -21,8 +21,8 @@ from scipy.spatial.transform import Rotation
 from calibration.board import BoardSpec, board_image
 from estimator.config import check
 from estimator.geometry import make_transform
-from estimator.synthetic.scenes import Scene
 from robot_app.app_config import AppConfig
+from sim.scenes import Scene
 
 __all__ = ["EMPTY_SCENE_FILE", "MOCK_BOARD_FILE", "MockBoardPlacement", "MockCalibrationConfig", "mock_app_config"]
 

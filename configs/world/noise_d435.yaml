@@ -1,4 +1,4 @@
-# RealSense D435-like depth noise (estimator.synthetic.noise.DepthNoiseConfig; model in its docstring).
+# RealSense D435-like depth noise (sim.noise.DepthNoiseConfig; model in its docstring).
 gamma_shape: 10000.0          # per-frame depth scale ~ Gamma(k, 1/k): 1 % std
 gp_sigma_m: 0.001             # smooth (1/4-resolution, bicubic) noise, every frame
 gp_probability: 1.0

@@ -7,7 +7,7 @@ real dataset as documented by graspnetAPI, except ``graspness``, which GSNet's
 ``generate_graspness.py`` writes into the dataset root (``origin = "gsnet"``).
 
 A dataset written by ``grasp-datagen`` also holds two files of its own at the root:
-``manifest.yaml`` (the preset it was generated with, see ``estimator.synthetic.datagen``) and
+``manifest.yaml`` (the preset it was generated with, see ``sim.datagen``) and
 ``splits.yaml`` (its scene splits, a ``splits`` mapping of inclusive ``[first, last]`` scene
 ids), which the reader and ``grasp-eval`` use; the real dataset has neither.
 

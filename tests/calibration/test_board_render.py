@@ -1,4 +1,4 @@
-"""estimator.synthetic.board_render: geometry of the rendered plane (colour placement, depth, visibility)."""
+"""sim.board_render: geometry of the rendered plane (colour placement, depth, visibility)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from estimator.geometry import make_transform, rot_x, rot_y
-from estimator.synthetic.board_render import render_plane_texture
+from sim.board_render import render_plane_texture
 
 K = np.array([[500.0, 0.0, 160.0], [0.0, 500.0, 120.0], [0.0, 0.0, 1.0]])
 SIZE = (320, 240)

@@ -8,7 +8,7 @@ import pytest
 from calibration.board import BoardSpec, board_image
 from calibration.detection import BoardDetector, CharucoDetection, DetectionConfig, FrameStatus
 from estimator.geometry import invert, make_transform, rot_x, rot_y, rotation_angle
-from estimator.synthetic.board_render import render_plane_texture
+from sim.board_render import render_plane_texture
 
 SPEC = BoardSpec()
 K = np.array([[615.0, 0.0, 320.0], [0.0, 615.0, 240.0], [0.0, 0.0, 1.0]])

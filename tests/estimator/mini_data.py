@@ -4,7 +4,7 @@ import tempfile
 from functools import cache
 from pathlib import Path
 
-from estimator.synthetic.datagen import generate, load_preset
+from sim.datagen import generate, load_preset
 
 _TMP = tempfile.TemporaryDirectory(prefix="crossgrasp-mini-")  # removed when the session ends
 

@@ -95,13 +95,13 @@ def _loaders():
     from calibration.cli import load_calibration_config
     from estimator.gripper import load_gripper
     from estimator.model.config import load_estimator_config
-    from estimator.synthetic.datagen import load_preset
-    from estimator.synthetic.noise import load_noise_config
-    from estimator.synthetic.objects import load_object_split
-    from estimator.synthetic.scenes import load_scene_config
     from robot_app.app_config import load_app_config
     from robot_app.backends.realsense import RealSenseConfig
     from robot_app.kinematics import RobotModel, read_T_flange_camera
+    from sim.datagen import load_preset
+    from sim.noise import load_noise_config
+    from sim.objects import load_object_split
+    from sim.scenes import load_scene_config
 
     return {
         ("app", "*.yaml"): load_app_config,

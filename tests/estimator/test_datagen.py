@@ -13,7 +13,7 @@ from estimator.data.layout import GraspNetLayout
 from estimator.evaluate import GRASPNET_GRIPPER_PATH
 from estimator.geometry import generate_views, viewpoint_to_rotation
 from estimator.gripper import load_gripper
-from estimator.synthetic.datagen import (
+from sim.datagen import (
     ANGLES_RAD,
     DEPTHS_M,
     LabelConfig,
@@ -84,7 +84,7 @@ def test_mini_writes_only_graspnet_layout_files():
 
 
 def test_novel_split_scenes_use_novel_objects():
-    from estimator.synthetic.objects import load_object_split
+    from sim.objects import load_object_split
 
     split = load_object_split()
     layout = GraspNetLayout(mini_root())

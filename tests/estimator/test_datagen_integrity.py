@@ -18,7 +18,7 @@ from estimator.data.layout import GraspNetLayout
 from estimator.data.reader import GraspNetReader
 from estimator.evaluate import dump_path
 from estimator.grasp import GraspSet
-from estimator.synthetic.datagen import DatasetMismatchError, generate, load_preset, main
+from sim.datagen import DatasetMismatchError, generate, load_preset, main
 from tests.estimator.mini_data import mini_root
 
 PRESETS = Path(__file__).resolve().parents[2] / "configs" / "data"

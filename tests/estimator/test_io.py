@@ -111,8 +111,8 @@ def test_checkpoints_follow_the_umask(tmp_path):
 
 def test_run_log_calibration_checkpoint_and_datagen_all_sync_through_it(tmp_path, synced):
     from calibration.io import write_hand_eye
-    from estimator.synthetic import datagen
     from robot_app.runlog import RunLog
+    from sim import datagen
     from tests.calibration.test_io import _result
 
     log = RunLog(tmp_path / "run")

@@ -10,7 +10,7 @@ from estimator.data.layout import GraspNetLayout
 from estimator.data.models import mesh_ply, ply_counts, write_model_files
 from estimator.data.reader import GraspNetReader
 from estimator.sdf import read_sdf
-from estimator.synthetic.datagen import load_preset
+from sim.datagen import load_preset
 from tests.estimator.mini_data import mini_root
 
 

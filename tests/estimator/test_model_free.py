@@ -8,8 +8,8 @@ import pytest
 from estimator.geometry import PinholeCamera, invert, look_at, make_transform, transform_points
 from estimator.gripper import load_gripper
 from estimator.model_free import ModelFreeConfig, ModelFreeEstimator
-from estimator.synthetic.objects import ObjectLibrary
-from estimator.synthetic.world import World
+from sim.objects import ObjectLibrary
+from sim.world import World
 
 GRIPPER = load_gripper("configs/gripper/ag95.yaml")
 

@@ -9,7 +9,7 @@ import pytest
 
 from estimator.config import ConfigError
 from estimator.gripper import load_gripper
-from estimator.synthetic import (
+from sim import (
     BACKGROUND_ID,
     TABLE_ID,
     CameraInsideObjectError,
@@ -22,7 +22,7 @@ from estimator.synthetic import (
     load_noise_config,
     look_at,
 )
-from estimator.synthetic.view import main as mock_view
+from sim.view import main as mock_view
 
 WORLD_CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "world"
 CUBE = 102  # procedural cube, 5 cm

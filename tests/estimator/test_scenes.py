@@ -11,9 +11,9 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from estimator.config import ConfigError
-from estimator.synthetic import ObjectLibrary, Scene, SceneConfig, generate_scene, load_scene_config
-from estimator.synthetic.objects import load_object_split
-from estimator.synthetic.scenes import draw_object_count
+from sim import ObjectLibrary, Scene, SceneConfig, generate_scene, load_scene_config
+from sim.objects import load_object_split
+from sim.scenes import draw_object_count
 
 WORLD_CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "world"
 # procedural shapes + two YCB objects: cheap to process, convex and non-convex

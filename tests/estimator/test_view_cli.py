@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from estimator.synthetic.view import main
+from sim.view import main
 
 
 @pytest.mark.parametrize(("argv", "message"), [

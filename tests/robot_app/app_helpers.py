@@ -9,8 +9,8 @@ import numpy as np
 
 from estimator.geometry import make_transform, viewpoint_to_rotation
 from estimator.grasp import GraspSet
-from estimator.synthetic.scenes import Scene
 from robot_app.app_config import AppConfig, load_app_config
+from sim.scenes import Scene
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "configs" / "app" / "mock_demo.yaml"

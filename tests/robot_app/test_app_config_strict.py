@@ -82,10 +82,10 @@ def test_duplicate_keys_fail_at_load(tmp_path):
 
 
 def test_a_scene_that_cannot_hold_num_objects_says_so(caplog):
-    from estimator.synthetic.objects import ObjectLibrary
-    from estimator.synthetic.scenes import SceneConfig, generate_scene
+    from sim.objects import ObjectLibrary
+    from sim.scenes import SceneConfig, generate_scene
 
-    with caplog.at_level(logging.WARNING, logger="estimator.synthetic.scenes"):
+    with caplog.at_level(logging.WARNING, logger="sim.scenes"):
         scene = generate_scene(ObjectLibrary(), SceneConfig(num_objects=999), seed=3, object_ids=[100, 102, 105])
     assert 0 < len(scene) <= 3
     assert f"num_objects is 999, but only {len(scene)} could be placed (3 objects to draw from)" in caplog.text

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from estimator.html_report import gl3d_bundle_path
-from estimator.synthetic.scenes import Scene
 from robot_app.cli import main as cli_main
 from robot_app.report import VIEW_MAX_POINTS, main, write_report
 from robot_app.runlog import read_events
+from sim.scenes import Scene
 from tests.report_fixtures import TOO_WIDE_M
 from tests.report_helpers import figure_specs, full_disk_on, text_of, values
 from tests.robot_app.app_helpers import REPO

@@ -9,8 +9,6 @@ import pytest
 
 from estimator.geometry import invert, make_transform, rot_x, rotation_angle, viewpoint_to_rotation
 from estimator.grasp import GraspSet
-from estimator.synthetic.objects import ObjectLibrary
-from estimator.synthetic.scenes import SceneConfig, generate_scene
 from robot_app.app_config import SafetyConfig, WorkspaceConfig
 from robot_app.backends.base import CameraTimeout, RobotAlarm, RobotCommandError
 from robot_app.backends.factory import make_devices
@@ -20,6 +18,8 @@ from robot_app.planning import GraspPlan, plan_grasp, plan_joint_move
 from robot_app.safety import GuardedRobot, SafetyLayer, SafetyViolation, check_speed_factor
 from robot_app.selection import execution_pose
 from robot_app.trajectory import Trajectory
+from sim.objects import ObjectLibrary
+from sim.scenes import SceneConfig, generate_scene
 from tests.robot_app.app_helpers import CUBE_HALF_M, CUBE_ID, REPO, app_config, cube_scene
 
 WORKSPACE = WorkspaceConfig()

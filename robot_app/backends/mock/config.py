@@ -6,8 +6,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from estimator.config import check
-from estimator.synthetic.noise import DepthNoiseConfig
-from estimator.synthetic.scenes import SceneConfig
+from sim.noise import DepthNoiseConfig
+from sim.scenes import SceneConfig
 
 __all__ = ["MockBoardConfig", "MockConfig", "MockFault"]
 
@@ -55,7 +55,7 @@ class MockConfig:
 
     Attributes:
         seed: seeds the scene, the depth noise and the mount error.
-        scene: how the objects are laid out (``estimator.synthetic.scenes.SceneConfig``); the table
+        scene: how the objects are laid out (``sim.scenes.SceneConfig``); the table
             frame's origin is the app's workspace centre.
         scene_file: a saved scene (JSON) to use instead of generating one.
         image_size: mock camera resolution (a D435 colour stream).

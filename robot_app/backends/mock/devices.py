@@ -1,4 +1,4 @@
-"""Mock robot, camera and gripper sharing one simulated world (``estimator.synthetic``).
+"""Mock robot, camera and gripper sharing one simulated world (``sim``).
 
 * ``MockRobot`` holds the joint state and executes trajectories like a strict controller: it
   rejects (``RobotCommandError``) a trajectory that does not start at the current joints or has a
@@ -30,10 +30,6 @@ from scipy.spatial.transform import Rotation
 
 from estimator.config import resolve_path
 from estimator.geometry import PinholeCamera, invert, make_transform
-from estimator.synthetic.board_render import render_plane_texture
-from estimator.synthetic.objects import ObjectLibrary
-from estimator.synthetic.scenes import Scene, generate_scene
-from estimator.synthetic.world import World
 from robot_app.backends.base import (
     Camera,
     CameraTimeout,
@@ -54,6 +50,10 @@ from robot_app.backends.mock.config import MockConfig, MockFault
 from robot_app.kinematics import RobotModel
 from robot_app.planning import LIMIT_TOLERANCE, check_limits
 from robot_app.trajectory import Trajectory
+from sim.board_render import render_plane_texture
+from sim.objects import ObjectLibrary
+from sim.scenes import Scene, generate_scene
+from sim.world import World
 
 __all__ = ["MockCamera", "MockGripper", "MockRobot", "MockWorld", "make_mock_devices"]
 

@@ -89,11 +89,11 @@ from estimator.evaluate import GRASPNET_ANALYSIS, GRASPNET_GRIPPER_PATH
 from estimator.geometry import generate_views, invert, transform_points, viewpoint_to_rotation
 from estimator.gripper import GripperConfig, load_gripper
 from estimator.io import TEMP_SUFFIX, atomic_write, temp_writer_pid
-from estimator.synthetic.noise import DepthNoiseConfig
-from estimator.synthetic.objects import ObjectLibrary, load_object_split
-from estimator.synthetic.render import PinholeCamera, look_at
-from estimator.synthetic.scenes import Scene, SceneConfig, generate_scene
-from estimator.synthetic.world import World
+from sim.noise import DepthNoiseConfig
+from sim.objects import ObjectLibrary, load_object_split
+from sim.render import PinholeCamera, look_at
+from sim.scenes import Scene, SceneConfig, generate_scene
+from sim.world import World
 
 __all__ = [
     "CameraConfig",
@@ -115,7 +115,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-PRESET_DIR = Path(__file__).resolve().parents[2] / "configs" / "data"
+PRESET_DIR = Path(__file__).resolve().parents[1] / "configs" / "data"
 NUM_ANGLES = 12
 NUM_DEPTHS = 4
 ANGLES_RAD = np.arange(NUM_ANGLES) * np.pi / NUM_ANGLES

@@ -20,11 +20,11 @@ from numpy.typing import NDArray
 from PIL import Image
 
 from estimator.config import ConfigError
-from estimator.synthetic.noise import load_noise_config
-from estimator.synthetic.objects import ObjectLibrary
-from estimator.synthetic.render import PinholeCamera, Render, look_at, object_colors
-from estimator.synthetic.scenes import SceneConfig, generate_scene
-from estimator.synthetic.world import World
+from sim.noise import load_noise_config
+from sim.objects import ObjectLibrary
+from sim.render import PinholeCamera, Render, look_at, object_colors
+from sim.scenes import SceneConfig, generate_scene
+from sim.world import World
 
 __all__ = ["main", "view_poses"]
 

@@ -6,7 +6,7 @@ centre).  ``T_table_object`` poses place each object's (simplified) mesh; the ca
 face at z = 0, larger than the workspace so the camera sees a table.
 
 Example:
-    >>> from estimator.synthetic import ObjectLibrary, PinholeCamera, World, generate_scene, look_at
+    >>> from sim import ObjectLibrary, PinholeCamera, World, generate_scene, look_at
     >>> lib = ObjectLibrary()
     >>> world = World.from_scene(generate_scene(lib, seed=0), lib)              # doctest: +SKIP
     >>> frame = world.render(look_at((0.0, -0.4, 0.5), (0, 0, 0)), PinholeCamera.d435_640x480())  # doctest: +SKIP
@@ -24,10 +24,10 @@ from numpy.typing import ArrayLike, NDArray
 from estimator.analysis import AnalysisConfig, AnalysisScene, GraspAnalysis, analyze
 from estimator.config import check
 from estimator.gripper import GripperConfig
-from estimator.synthetic.noise import DepthNoiseConfig, apply_depth_noise
-from estimator.synthetic.objects import ObjectLibrary, ObjectModel
-from estimator.synthetic.render import TABLE_ID, PinholeCamera, Render, cast_camera, check_pose
-from estimator.synthetic.scenes import Scene
+from sim.noise import DepthNoiseConfig, apply_depth_noise
+from sim.objects import ObjectLibrary, ObjectModel
+from sim.render import TABLE_ID, PinholeCamera, Render, cast_camera, check_pose
+from sim.scenes import Scene
 
 __all__ = ["TableConfig", "World"]
 

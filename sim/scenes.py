@@ -39,7 +39,7 @@ from scipy.spatial import cKDTree
 
 from estimator.config import check, load_config
 from estimator.geometry import rot_z
-from estimator.synthetic.objects import ObjectLibrary, ObjectModel, ObjectSplit, load_object_split
+from sim.objects import ObjectLibrary, ObjectModel, ObjectSplit, load_object_split
 
 __all__ = ["Scene", "SceneConfig", "draw_object_count", "generate_scene", "load_scene_config"]
 

@@ -2,20 +2,20 @@
 
 Public API (see each module's docstring):
 
-* :mod:`~estimator.synthetic.objects`: :class:`ObjectLibrary`, :class:`ObjectModel`,
+* :mod:`~sim.objects`: :class:`ObjectLibrary`, :class:`ObjectModel`,
   :class:`ObjectSplit`, :func:`load_object_split`;
-* :mod:`~estimator.synthetic.scenes`: :class:`Scene`, :class:`SceneConfig`, :func:`generate_scene`;
-* :mod:`~estimator.synthetic.render`: :class:`PinholeCamera`, :class:`Render`, :func:`look_at`,
+* :mod:`~sim.scenes`: :class:`Scene`, :class:`SceneConfig`, :func:`generate_scene`;
+* :mod:`~sim.render`: :class:`PinholeCamera`, :class:`Render`, :func:`look_at`,
   :data:`TABLE_ID`, :data:`BACKGROUND_ID`, :class:`CameraInsideObjectError`;
-* :mod:`~estimator.synthetic.noise`: :class:`DepthNoiseConfig`, :func:`apply_depth_noise`;
-* :mod:`~estimator.synthetic.world`: :class:`World`, :class:`TableConfig`.
+* :mod:`~sim.noise`: :class:`DepthNoiseConfig`, :func:`apply_depth_noise`;
+* :mod:`~sim.world`: :class:`World`, :class:`TableConfig`.
 
 Grasp analysis lives in :mod:`estimator.analysis`.
 """
 
-from estimator.synthetic.noise import DepthNoiseConfig, apply_depth_noise, load_noise_config
-from estimator.synthetic.objects import ObjectLibrary, ObjectModel, ObjectSplit, load_object_split
-from estimator.synthetic.render import (
+from sim.noise import DepthNoiseConfig, apply_depth_noise, load_noise_config
+from sim.objects import ObjectLibrary, ObjectModel, ObjectSplit, load_object_split
+from sim.render import (
     BACKGROUND_ID,
     TABLE_ID,
     CameraInsideObjectError,
@@ -24,8 +24,8 @@ from estimator.synthetic.render import (
     depth_to_points,
     look_at,
 )
-from estimator.synthetic.scenes import Scene, SceneConfig, generate_scene, load_scene_config
-from estimator.synthetic.world import TableConfig, World
+from sim.scenes import Scene, SceneConfig, generate_scene, load_scene_config
+from sim.world import TableConfig, World
 
 __all__ = [
     "BACKGROUND_ID",

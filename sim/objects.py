@@ -68,7 +68,7 @@ PROCESSING_VERSION = 1
 #: Larger than any graspable object in metres: such a mesh must be in millimetres.
 MAX_EXTENT_M = 2.0
 PROCEDURAL_ID_BASE = 100
-DEFAULT_SPLIT_PATH = Path(__file__).resolve().parents[2] / "configs" / "world" / "objects.yaml"
+DEFAULT_SPLIT_PATH = Path(__file__).resolve().parents[1] / "configs" / "world" / "objects.yaml"
 
 YCB_NAMES: tuple[str, ...] = (
     "002_master_chef_can", "003_cracker_box", "004_sugar_box", "005_tomato_soup_can", "006_mustard_bottle",
