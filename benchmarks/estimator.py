@@ -10,7 +10,9 @@ worst case for a trained model) and its widths near 6 cm, then times ``predict(r
 tabletop seen from a top and a side view (after one warm-up call; median of ``--runs``) and
 the network forward pass alone (wall time, default torch threads), and on CPU also the
 process CPU time of ``predict`` on one thread, which hardly depends on the load of this
-shared machine.  As a same-run reference it also times the single-view
+shared machine, and that time by stage (backbone, heads, FPS, grouping, alignment, token
+embedding, attention or crop MLP, grasp head, decode, collision filter, the rest).  As a
+same-run reference it also times the single-view
 network (``fusion: none``) of the same size, its calls interleaved with the two-view ones so
 both see the same machine load.  Memory, in a fresh process per network: the peak of one
 predict call above the process with the model loaded (max RSS on CPU,
@@ -142,6 +144,85 @@ def _time_child(config_name: str, device: str, runs: int, queue) -> None:
     })
 
 
+# Stages of predict timed by --breakdown: (stage, object path, function attribute wrapped); a module's
+# forward is wrapped on the instance, a module-level function where its caller looks it up.
+_STAGES = (
+    ("backbone", "model.backbone", "forward_points"),
+    ("graspable head", "model.graspable", "forward"),
+    ("FPS seeds", "network", "farthest_point_sample"),
+    ("approach head", "model.approach", "forward"),
+    ("grouping", "fusion_module", "cylinder_group"),
+    ("grouping", "grouping", "cylinder_group"),
+    ("alignment", "fusion_module", "similarity_align"),
+    ("token embedding", "model.fusion.token_proj", "forward"),
+    ("token embedding", "model.fusion.pos_embed", "forward"),
+    ("token embedding", "model.fusion.seed_proj", "forward"),
+    ("attention", "model.fusion.mixer", "forward"),
+    ("crop MLP", "model.crop.mlp", "forward"),
+    ("grasp head", "model.grasp_head", "forward"),
+    ("decode", "inference", "decode_grasps"),
+    ("collision filter", "inference", "collision_mask"),
+)
+
+
+def _timed(acc: dict[str, float], stage: str, fn):
+    """``fn`` that adds its process time to ``acc[stage]``."""
+    def wrapper(*args, **kwargs):
+        t = time.process_time()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            acc[stage] = acc.get(stage, 0.0) + time.process_time() - t
+    return wrapper
+
+
+def _breakdown_child(config_name: str, runs: int, queue) -> None:
+    """1-thread CPU time of each stage of predict (median over runs), for the post and none networks.
+
+    Each stage's function is wrapped with a process-time counter; "other" is the rest of predict
+    (crop, point sampling, NMS, top-k, glue)."""
+    import torch
+
+    import estimator.inference as inference
+    import estimator.model.fusion as fusion_module
+    import estimator.model.grouping as grouping
+    import estimator.model.network as network
+
+    torch.set_num_threads(1)
+    out = {}
+    for fusion in ("post", "none"):
+        est = _estimator(config_name, fusion, "cpu")
+        ref, aux, T = tabletop(np.random.default_rng(0), est.config.inference.num_points)
+        roots = {"model": est.model, "network": network, "fusion_module": fusion_module, "grouping": grouping,
+                 "inference": inference}
+        acc: dict[str, float] = {}
+        restore = []
+        for stage, path, attr in _STAGES:
+            obj = roots[path.split(".")[0]]
+            for part in path.split(".")[1:]:
+                obj = getattr(obj, part, None)
+            if obj is None or not hasattr(obj, attr):
+                continue  # a stage this network does not have
+            fn = getattr(obj, attr)
+            restore.append((obj, attr, fn))
+            setattr(obj, attr, _timed(acc, stage, fn))
+        est.predict(ref, aux, T)  # warm-up
+        samples: dict[str, list[float]] = {}
+        for _ in range(runs):
+            acc.clear()
+            t = time.process_time()
+            est.predict(ref, aux, T)
+            total = time.process_time() - t
+            acc["other"] = total - sum(acc.values())
+            acc["total"] = total
+            for k, v in acc.items():
+                samples.setdefault(k, []).append(v)
+        for obj, attr, fn in reversed(restore):
+            setattr(obj, attr, fn)
+        out[fusion] = {k: statistics.median(v) for k, v in samples.items()}
+    queue.put(out)
+
+
 def _memory_child(config_name: str, device: str, fusion: str, queue) -> None:
     """Peak memory of one predict call above the process with the model loaded."""
     import torch
@@ -212,6 +293,20 @@ def main() -> None:
             f"| {r['config']} | {r['device']} | {r['fusion']} | {r['points']} | {r['seeds']} | {r['params_m']:.2f} | "
             f"{r['predict_s']:.3f} | {r['forward_s']:.3f} | {cpu1} | {r[key] / ref[key]:.2f} | "
             f"{r['memory_mb']:.0f} | {r['grasps']} |")
+    breakdown = {name: _child(_breakdown_child, name, args.runs) for name in ("cpu_small", "paper")}
+    stages = list(dict.fromkeys([st for st, _, _ in _STAGES] + ["other", "total"]))
+    columns = [(name, fusion) for name in breakdown for fusion in ("post", "none")]
+    lines += [
+        "",
+        "Two-view predict by stage, 1-thread CPU time [s] (median of the same calls; each stage's function timed, "
+        "\"other\" = the rest of predict: crop, point sampling, NMS, top-k):",
+        "",
+        "| stage | " + " | ".join(f"{n} {f}" for n, f in columns) + " |",
+        "|---|" + "---|" * len(columns),
+    ]
+    for stage in stages:
+        cells = [breakdown[n][f].get(stage) for n, f in columns]
+        lines.append(f"| {stage} | " + " | ".join("-" if c is None else f"{c:.3f}" for c in cells) + " |")
     print("\n".join(lines))
     if not args.no_write:
         write_section("estimator", lines)

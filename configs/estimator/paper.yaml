@@ -33,8 +33,8 @@ model:
     lambda_feat: 1.0
     overlap_max_distance_m: 0.015
     overlap_mutual: true
-    token_dim: 512
-    num_heads: 8
+    token_dim: 128              # the paper does not fix it; 128 (not C = 512) keeps two-view inference
+    num_heads: 4                #   within 2x the single-view network (benchmarks/RESULTS.md "estimator")
     num_rounds: 2              # L
     ffn_ratio: 2.0
     pos_hidden_dim: 128

@@ -21,6 +21,9 @@ from torch import nn
 
 __all__ = ["AlternatingAttention", "PooledFusion", "PositionalEmbedding", "cylindrical_coordinates"]
 
+# Tokens attended at once by AlternatingAttention (256 seeds x 3 groups x 8 neighbours).
+_TOKENS_PER_CHUNK = 6144
+
 
 def cylindrical_coordinates(local: torch.Tensor, radius_m: float) -> torch.Tensor:
     """Gripper-frame (x, y, z) [m] (..., 3) -> (theta / pi, r / radius, d / radius) (..., 3),
@@ -90,14 +93,24 @@ class AlternatingAttention(nn.Module):
     def forward(self, seed: torch.Tensor, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """seed (B, M, D), tokens (B, M, G, K, D), mask (B, M, G, K) -> fused seed (B, M, D)."""
         B, M, G, K, D = tokens.shape
-        t = (tokens + self.group_embedding[:, None, :]).reshape(B * M * G, K, D)
-        local_mask = mask.reshape(B * M * G, K)
-        s = seed.reshape(B * M, 1, D)
-        seed_mask = mask.reshape(B * M, G * K)
-        for self_block, cross_block in zip(self.self_blocks, self.cross_blocks):
-            t = self_block(t, t, local_mask)
-            s = cross_block(s, t.reshape(B * M, G * K, D), seed_mask)
-        return s.reshape(B, M, D)
+        seeds = seed.reshape(B * M, D)
+        t_all = tokens.reshape(B * M, G, K, D)
+        m_all = mask.reshape(B * M, G, K)
+        # seeds are independent (no statistic crosses them): chunks of them bound the activations'
+        # peak memory without changing the result
+        step = max(1, _TOKENS_PER_CHUNK // (G * K))
+        out = []
+        for i in range(0, B * M, step):
+            n = len(seeds[i : i + step])
+            t = (t_all[i : i + step] + self.group_embedding[:, None, :]).reshape(n * G, K, D)
+            local_mask = m_all[i : i + step].reshape(n * G, K)
+            s = seeds[i : i + step, None]
+            seed_mask = m_all[i : i + step].reshape(n, G * K)
+            for self_block, cross_block in zip(self.self_blocks, self.cross_blocks):
+                t = self_block(t, t, local_mask)
+                s = cross_block(s, t.reshape(n, G * K, D), seed_mask)
+            out.append(s)
+        return torch.cat(out).reshape(B, M, D)
 
 
 class PooledFusion(nn.Module):

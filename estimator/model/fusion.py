@@ -90,8 +90,8 @@ class CrossViewFusion(nn.Module):
                 ovl = similarity_align(*groups[0], *aux, self.config.lambda_feat, self.cylinder.radius_m,
                                        self.config.overlap_max_distance_m, self.config.overlap_mutual)
                 groups.insert(0, (ovl.local, ovl.features, ovl.valid))
-        local = torch.stack([g[0] for g in groups], dim=2)  # (B, M, G, K, 3)
-        feats = torch.stack([g[1] for g in groups], dim=2)  # (B, M, G, K, C)
-        mask = torch.stack([g[2] for g in groups], dim=2)  # (B, M, G, K)
-        tokens = self.token_proj(feats) + self.pos_embed(local)
+        # each group's C-wide features are projected to the token width before the groups are stacked,
+        # so no (B, M, G, K, C) tensor is ever held (C = 512 at the paper's size)
+        tokens = torch.stack([self.token_proj(feats) + self.pos_embed(local) for local, feats, _ in groups], dim=2)
+        mask = torch.stack([valid for _, _, valid in groups], dim=2)  # (B, M, G, K)
         return self.mixer(self.seed_proj(seed_features), tokens, mask)

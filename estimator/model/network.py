@@ -136,10 +136,12 @@ class CrossViewGraspNet(nn.Module):
         self.grasp_head = GraspHead(head_in, config.grid.head_dim, config.grid.num_angles, config.grid.num_depths)
 
     def _encode(self, ref: torch.Tensor, aux: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Backbone features of both views; one batched pass when the clouds have equal size."""
+        """Backbone features of both views: on a GPU one batched pass when the clouds have equal size
+        (throughput); on the CPU one view after the other, which takes the same time and half the peak
+        memory of the batched pass."""
         if aux is None:
             return self.backbone.forward_points(ref), None
-        if aux.shape == ref.shape:
+        if aux.shape == ref.shape and ref.device.type != "cpu":
             feats = self.backbone.forward_points(torch.cat([ref, aux], dim=0))
             return feats[: len(ref)], feats[len(ref) :]
         return self.backbone.forward_points(ref), self.backbone.forward_points(aux)

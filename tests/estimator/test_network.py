@@ -285,6 +285,18 @@ def test_alternating_attention_respects_masks_and_pooling_shapes():
     torch.testing.assert_close(PooledFusion(8, 2.0)(seed, changed, mask).shape, pooled.shape)
 
 
+def test_alternating_attention_in_seed_chunks_equals_one_pass(monkeypatch):
+    import estimator.model.attention as attention
+
+    torch.manual_seed(1)
+    att = AlternatingAttention(8, 2, 2, 3, 2.0).eval()
+    seed, tokens = torch.randn(2, 7, 8), torch.randn(2, 7, 3, 5, 8)
+    mask = torch.rand(2, 7, 3, 5) > 0.3
+    one_pass = att(seed, tokens, mask)
+    monkeypatch.setattr(attention, "_TOKENS_PER_CHUNK", 2 * 3 * 5)  # two seeds a chunk: 7 chunks over 14 seeds
+    torch.testing.assert_close(att(seed, tokens, mask), one_pass)
+
+
 # -- whole network ----------------------------------------------------------------------
 
 
