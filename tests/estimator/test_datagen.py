@@ -14,8 +14,6 @@ from estimator.evaluate import GRASPNET_GRIPPER_PATH
 from estimator.geometry import generate_views, viewpoint_to_rotation
 from estimator.gripper import load_gripper
 from sim.datagen import (
-    ANGLES_RAD,
-    DEPTHS_M,
     LabelConfig,
     ViewsConfig,
     camera_views,
@@ -24,6 +22,7 @@ from sim.datagen import (
     load_preset,
     main,
 )
+from sim.datagen.labels import ANGLES_RAD, DEPTHS_M
 from tests.estimator.mini_data import mini_root
 
 

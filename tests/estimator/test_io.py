@@ -112,7 +112,7 @@ def test_checkpoints_follow_the_umask(tmp_path):
 def test_run_log_calibration_checkpoint_and_datagen_all_sync_through_it(tmp_path, synced):
     from calibration.io import write_hand_eye
     from robot_app.runlog import RunLog
-    from sim import datagen
+    from sim.datagen.files import write_npy
     from tests.calibration.test_io import _result
 
     log = RunLog(tmp_path / "run")
@@ -120,7 +120,7 @@ def test_run_log_calibration_checkpoint_and_datagen_all_sync_through_it(tmp_path
     log.save_frame(0, "ref", np.zeros((2, 2, 3), np.uint8), np.zeros((2, 2)), np.eye(3), np.eye(4))
     log.close()
     write_hand_eye(tmp_path / "cal" / "hand_eye.yaml", _result())
-    datagen._write_npy(tmp_path / "data" / "camK.npy", np.eye(3))
+    write_npy(tmp_path / "data" / "camK.npy", np.eye(3))
     folders = [p for p in synced if not Path(p.removesuffix(" (deleted)")).name.startswith(".")]
     for folder in (tmp_path / "run", tmp_path / "run" / "frames", tmp_path / "cal", tmp_path / "data"):
         assert str(folder) in folders, folder
