@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-import estimator.evaluate as evaluate
+import estimator.eval_cli as eval_cli
 from estimator.data.layout import GraspNetLayout
 from estimator.data.reader import GraspNetReader
 from estimator.evaluate import dump_path
@@ -155,7 +155,7 @@ def test_grasp_eval_checks_out_and_dump_before_evaluating(mini, tmp_path, capsys
         raise AssertionError("evaluated although the output cannot be written")
 
     _dump(tmp_path / "dump", mini)
-    monkeypatch.setattr(evaluate, "evaluate_scenes", no_evaluation)
+    monkeypatch.setattr(eval_cli, "evaluate_scenes", no_evaluation)
     taken = tmp_path / "taken"
     taken.write_text("a file")
     assert main_eval(["--dump", str(tmp_path / "dump"), "--data", str(mini), "--out", str(taken)]) == 2
@@ -172,4 +172,4 @@ def test_grasp_eval_checks_out_and_dump_before_evaluating(mini, tmp_path, capsys
 
 
 def main_eval(argv: list[str]) -> int:
-    return evaluate.main(argv)
+    return eval_cli.main(argv)

@@ -10,7 +10,8 @@ from scipy.spatial.transform import Rotation
 
 from estimator.config import ConfigError
 from estimator.data.reader import DatasetFileError, GraspNetReader
-from estimator.evaluate import EvalConfig, FrameResult, SplitResult, dump_path, evaluate_scenes, frame_precision, main
+from estimator.eval_cli import main
+from estimator.evaluate import EvalConfig, FrameResult, SplitResult, dump_path, evaluate_scenes, frame_precision
 from estimator.geometry import generate_views, transform_points, viewpoint_to_rotation
 from estimator.grasp import GraspSet
 from tests.estimator.mini_data import mini_root
