@@ -25,7 +25,7 @@ from pathlib import Path
 from estimator.config import ConfigError
 from estimator.data.layout import SPLITS_HELP, resolve_splits, split_scenes
 from estimator.data.reader import DatasetFileError, GraspNetReader
-from estimator.evaluate import EvalConfig, SplitResult, evaluate_scenes
+from estimator.evaluate import EvalConfig, SplitResult, check_model_files, evaluate_scenes
 from estimator.io import check_writable
 
 
@@ -118,6 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                   f"not have (it has scenes {_ranges(present)}){hint}")
         _check_out(out)
         cfg = EvalConfig()
+        check_model_files(args.data, sorted({s for n in names for s in split_scenes(n, splits)}), cfg, args.camera)
         results = []
         for name in names:
             frames = evaluate_scenes(args.dump, args.data, split_scenes(name, splits), camera=args.camera,

@@ -57,6 +57,7 @@ __all__ = [
     "FrameResult",
     "ModelBank",
     "SplitResult",
+    "check_model_files",
     "dump_path",
     "evaluate_frame",
     "evaluate_scenes",
@@ -205,13 +206,32 @@ _SDF_CACHE: OrderedDict[tuple[str, int, int], SignedDistanceField] = OrderedDict
 _SDF_CACHE_SIZE = 32  # 100^3 float64 fields: 8 MB each
 
 
+_MISSING_SDF = ("missing SDF (SDFGen text; grasp-datagen writes it, also when resumed on a dataset made without "
+                "it, or evaluate with contact_model='mesh')")
+
+
+def check_model_files(data_dir: str | Path, scenes: Sequence[int], cfg: EvalConfig, camera: str = "realsense") -> None:
+    """Refuse, before any work, a dataset that lacks an object model file evaluating ``scenes`` needs.
+
+    Raises:
+        DatasetFileError: naming the first missing file (``nontextured.ply``; ``textured.sdf`` for the
+            SDF contact model, ``textured.obj`` for the mesh one).
+    """
+    reader = GraspNetReader(data_dir, camera=camera)
+    contact = "model_sdf" if cfg.contact_model == "sdf" else "model_mesh"
+    for obj in sorted({int(o) for s in scenes for o in reader.object_ids(s)}):
+        for key in ("model_points", contact):
+            path = reader.layout.path(key, obj=obj)
+            if not path.is_file():
+                raise DatasetFileError(path, _MISSING_SDF if key == "model_sdf" else "missing object model file")
+
+
 def _load_sdf(path: Path) -> SignedDistanceField:
     """Parse an SDF file, or reuse the parse of the same file (path, mtime, size) in this process."""
     try:
         st = path.stat()
     except FileNotFoundError:
-        raise DatasetFileError(path, "missing SDF (SDFGen text; grasp-datagen writes it, "
-                                     "or evaluate with contact_model='mesh')") from None
+        raise DatasetFileError(path, _MISSING_SDF) from None
     key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
     if key not in _SDF_CACHE:
         try:

@@ -47,7 +47,7 @@ from tqdm import tqdm
 
 from estimator.config import to_dict
 from estimator.data.reader import GraspNetReader
-from estimator.evaluate import SplitResult, evaluate_scenes
+from estimator.evaluate import EvalConfig, SplitResult, check_model_files, evaluate_scenes
 from estimator.inference import GraspEstimator
 from estimator.io import atomic_write, atomic_write_text
 from estimator.model.checkpoint import CheckpointError, check_finite, save_checkpoint
@@ -348,6 +348,9 @@ class Trainer:
         """Run until the last epoch, ``max_steps`` (total, counting resumed steps), the time budget
         (this invocation's wall time) or a stop signal; checkpoint and write the model either way."""
         train = self.config.train
+        if self.rank == 0 and self.val_scenes and train.val_frames:
+            # the first validation runs after an epoch: a dataset it cannot evaluate fails now instead
+            check_model_files(self.data, self.val_scenes, EvalConfig(), camera=self.dataset.camera)
         self.out.mkdir(parents=True, exist_ok=True)
         if self.rank == 0:
             atomic_write_text(self.out / "config.yaml", yaml.safe_dump(to_dict(self.config), sort_keys=False))

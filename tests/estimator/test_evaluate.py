@@ -114,6 +114,20 @@ def test_cli_writes_json_markdown_plot_and_per_frame_csv(tmp_path):
     assert len(rows) == 8 and {r["split"] for r in rows} == {"train", "test_novel"}
 
 
+def test_cli_refuses_a_dataset_without_the_models_sdf_before_evaluating(tmp_path, capsys):
+    data = tmp_path / "mini"
+    shutil.copytree(mini_root(), data)
+    obj = int((data / "scenes/scene_0001/object_id_list.txt").read_text().split()[0])
+    (data / f"models/{obj:03d}/textured.sdf").unlink()
+    _write_dump(tmp_path / "gt", _ground_truth)
+    capsys.readouterr()
+    assert main(["--dump", str(tmp_path / "gt"), "--data", str(data), "--splits", "configs/data/mini.yaml",
+                 "--split", "train", "test_novel", "--out", str(tmp_path / "eval")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"models/{obj:03d}/textured.sdf: missing SDF" in err[0]
+    assert "contact_model='mesh'" in err[0] and not (tmp_path / "eval" / "results.json").exists()
+
+
 def test_missing_dump_file_is_named(tmp_path):
     with pytest.raises(DatasetFileError, match=r"scene_0000/realsense/0000\.npy: missing dump"):
         evaluate_scenes(tmp_path, mini_root(), [0])

@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -15,6 +16,7 @@ import torch
 
 from estimator.config import ConfigError, to_dict
 from estimator.data.layout import split_scenes
+from estimator.data.reader import DatasetFileError
 from estimator.evaluate import dump_path
 from estimator.geometry import transform_points
 from estimator.model.config import load_estimator_config
@@ -158,6 +160,17 @@ def test_validation_writes_dumps_and_logs_ap(tmp_path):
     assert "AP per split" in (tmp_path / "report.html").read_text()
     dumps = sorted((tmp_path / "val" / "step_0000002").rglob("*.npy"))
     assert len(dumps) == 2 and np.load(dumps[0]).shape[1] == 17
+
+
+def test_a_validation_set_the_evaluator_cannot_read_fails_before_the_first_step(tmp_path):
+    data = tmp_path / "mini"
+    shutil.copytree(mini_root(), data)
+    obj = int((data / "scenes/scene_0001/object_id_list.txt").read_text().split()[0])
+    (data / f"models/{obj:03d}/textured.sdf").unlink()
+    trainer = Trainer(_config(val_frames=2, val_split="test_novel"), data, tmp_path / "run", _train_scenes(), [1])
+    with pytest.raises(DatasetFileError, match=f"models/{obj:03d}/textured.sdf: missing SDF"):
+        trainer.train(max_steps=2)
+    assert not (tmp_path / "run" / "last.pt").exists()
 
 
 def _free_port() -> int:
