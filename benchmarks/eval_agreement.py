@@ -17,8 +17,9 @@ Steps:
 3. picks ``--frames-per-scene`` evenly spaced frames of ``--scenes`` test scenes (evenly spaced
    among those with at least ``--min-objects`` objects) and writes three dumps of them under
    ``--work``: ``ground_truth`` (the 100 lowest-mu labelled grasps per object that are
-   collision-free in the scene, score 1.1 - mu), ``perturbed`` (those rotated 5-30 deg about a
-   random axis through the grasp point and moved 3 mm, same scores) and ``random`` (200 random
+   collision-free in the scene, score 1.1 - mu less a distinct tie-break below 1e-3),
+   ``perturbed`` (those rotated 5-30 deg about a random axis through the grasp point and moved
+   3 mm, same scores) and ``random`` (200 random
    grasps near the objects); ``--dump NAME=DIR`` adds dumps made elsewhere (e.g. a trained
    model's), which must hold those frames;
 4. evaluates each dump with ``grasp-eval``'s protocol (1 process) and with graspnetAPI's
@@ -107,7 +108,12 @@ def ground_truth(reader: GraspNetReader, scene: int, ann: int, per_object: int =
                             rotation=viewpoint_to_rotation(-views[cells[:, 1]], off[:, 0]),
                             translation=label.points[cells[:, 0]], object_id=obj)
         sets.append(g.transformed(T))
-    return GraspSet.concatenate(sets)
+    g = GraspSet.concatenate(sets)
+    # mu has ten levels, so scores tie; both evaluators sort by score (graspnetAPI with an unstable argsort)
+    # before the 10-per-object cap and NMS, so ties would let them evaluate different grasps.  Distinct
+    # scores, 1e-3 apart at most, keep the mu order and make the choice the same.
+    return GraspSet(g.score - 1e-3 * np.arange(len(g)) / max(len(g), 1), g.width, g.height, g.depth, g.rotation,
+                    g.translation, g.object_id)
 
 
 def perturbed(g: GraspSet, rng: np.random.Generator) -> GraspSet:
