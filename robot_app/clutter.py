@@ -50,6 +50,11 @@ __all__ = ["AttemptOutcome", "ClutterRemoval", "GraspEstimator", "RunSummary", "
 
 log = logging.getLogger(__name__)
 
+# VERIFY: an object is held when the gripper, re-read after the lift, is open wider than its closed
+# width by more than this [m]: the width reading's tolerance, so that a gripper closed on nothing (or
+# on a sliver it then drops) does not count as a grasp.
+HELD_WIDTH_TOLERANCE_M = 0.002
+
 
 class GraspEstimator(Protocol):
     """What the app needs from an estimator (learned model, model-free sampler, test double)."""
@@ -312,7 +317,7 @@ class ClutterRemoval:
         with self._enter(State.VERIFY):
             # Re-read after the lift: an object that slipped out shows as a closed gripper.
             width_m = self.gripper.width()
-            held = closed.object_detected and width_m > self.model.gripper.min_width_m + 0.002
+            held = closed.object_detected and width_m > self.model.gripper.min_width_m + HELD_WIDTH_TOLERANCE_M
             self.log.event("verify", cycle=self._n.cycles, close_width_m=closed.width_m,
                            close_detected=closed.object_detected, width_after_lift_m=width_m, held=held)
         with self._enter(State.PLACE):

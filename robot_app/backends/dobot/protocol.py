@@ -38,6 +38,9 @@ from robot_app.backends.base import (
 from robot_app.backends.dobot.config import ProtocolVersion
 
 __all__ = [
+    "ERROR_ALARM",
+    "ERROR_ESTOP",
+    "ERROR_POWER_OFF",
     "FEEDBACK_PACKET_SIZE",
     "FEEDBACK_TEST_VALUE",
     "AlarmIds",
@@ -343,11 +346,15 @@ def parse_error_ids(reply: Reply) -> AlarmIds:
 
 
 # --- error codes --------------------------------------------------------------------------
+# Reply ErrorIDs that name the controller's state (V4 TCP/IP guide, ch. 5 "general error codes").
+ERROR_ALARM = -2
+ERROR_ESTOP = -3
+ERROR_POWER_OFF = -4
 _FIXED_ERRORS = {
     -1: "failed (or the 64-deep command queue is full)",
-    -2: "robot is in alarm",
-    -3: "emergency stop",
-    -4: "robot is powered off",
+    ERROR_ALARM: "robot is in alarm",
+    ERROR_ESTOP: "emergency stop",
+    ERROR_POWER_OFF: "robot is powered off",
     -5: "a script is running or paused",
     -6: "MoveJog axis does not match its coordinate type",
     -7: "script paused",
@@ -371,11 +378,11 @@ def describe_error(code: int) -> str:
 def error_for_code(command: str, code: int) -> RobotError:
     """The fault for a rejected ``command``: alarm/e-stop/power-off get their own type."""
     message = f"{command!r} rejected with ErrorID {code} ({describe_error(code)})"
-    if code == -2:
+    if code == ERROR_ALARM:
         return RobotAlarm(message)
-    if code == -3:
+    if code == ERROR_ESTOP:
         return RobotEStop(message)
-    if code == -4:
+    if code == ERROR_POWER_OFF:
         return RobotPowerOff(message)
     return RobotCommandError(command, code, describe_error(code))
 
@@ -410,9 +417,10 @@ def classify_fault(
     fault = mode_fault(mode, protocol, collision_flag=collision_flag)
     if fault is None and error_status:
         fault = RobotAlarm(f"robot mode {mode} with the ErrorStatus flag set: the controller is in alarm")
-    if -3 in reply_codes and (fault is None or isinstance(fault, RobotAlarm)):
+    if ERROR_ESTOP in reply_codes and (fault is None or isinstance(fault, RobotAlarm)):
         return RobotEStop(f"emergency stop: robot mode {mode} and commands rejected with ErrorID -3{ids}")
-    if -4 in reply_codes and (isinstance(fault, RobotAlarm) or (fault is None and mode == RobotMode.DISABLED)):
+    if ERROR_POWER_OFF in reply_codes and (isinstance(fault, RobotAlarm)
+                                           or (fault is None and mode == RobotMode.DISABLED)):
         return RobotPowerOff(f"the arm is powered off: robot mode {mode} and commands rejected with ErrorID -4{ids}")
     if fault is not None and ids:
         return type(fault)(f"{fault}{ids}")

@@ -35,6 +35,8 @@ from robot_app.backends.base import (
 )
 from robot_app.backends.dobot.config import DobotConfig
 from robot_app.backends.dobot.protocol import (
+    ERROR_ESTOP,
+    ERROR_POWER_OFF,
     AlarmIds,
     Feedback,
     ProtocolError,
@@ -423,7 +425,8 @@ class DobotCR5Robot(Robot):
         if isinstance(exc, (RobotConnectionError, RobotTimeout, ExecutionStopped)) or not self.link_ok:
             return exc
         # A command already rejected with -3 / -4 (RobotEStop / RobotPowerOff) is evidence too.
-        seen = (-3,) if isinstance(exc, RobotEStop) else (-4,) if isinstance(exc, RobotPowerOff) else ()
+        seen = (ERROR_ESTOP,) if isinstance(exc, RobotEStop) else (ERROR_POWER_OFF,) if isinstance(exc, RobotPowerOff) \
+            else ()
         try:
             fault = self.diagnose(reply_codes + seen).fault
         except RobotError as diag_exc:
