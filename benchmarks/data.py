@@ -31,8 +31,6 @@ from _results import write_section  # noqa: E402
 
 from estimator.data.reader import GraspNetReader  # noqa: E402
 from estimator.evaluate import dump_path, evaluate_scenes  # noqa: E402
-from estimator.geometry import generate_views, viewpoint_to_rotation  # noqa: E402
-from estimator.grasp import GraspSet  # noqa: E402
 from sim.datagen import generate, load_preset  # noqa: E402
 
 
@@ -42,26 +40,12 @@ def _size_mb(root: Path) -> float:
 
 def _gt_dump(reader: GraspNetReader, out: Path) -> int:
     """Dump the 100 lowest-mu collision-free labelled grasps per object of every frame."""
-    views = generate_views()
     frames = 0
     for scene in reader.scene_ids():
-        ids = list(reader.object_ids(scene))
-        coll = reader.collision_labels(scene)
         for ann in reader.ann_ids(scene):
-            meta = reader.meta(scene, ann)
-            sets = []
-            for obj, T in zip(meta.object_ids, meta.poses):
-                label = reader.grasp_label(int(obj))
-                ok = (label.scores > 0) & ~coll[ids.index(obj)]
-                cells = np.argwhere(ok)[np.argsort(label.scores[ok], kind="stable")[:100]]
-                off = label.offsets[tuple(cells.T)]
-                g = GraspSet.create(score=1.1 - label.scores[tuple(cells.T)], width=off[:, 2], depth=off[:, 1],
-                                    rotation=viewpoint_to_rotation(-views[cells[:, 1]], off[:, 0]),
-                                    translation=label.points[cells[:, 0]])
-                sets.append(g.transformed(T))
             path = dump_path(out, scene, "realsense", ann)
             path.parent.mkdir(parents=True, exist_ok=True)
-            np.save(path, GraspSet.concatenate(sets).to_array())
+            np.save(path, reader.labelled_grasps(scene, ann).to_array())
             frames += 1
     return frames
 

@@ -57,7 +57,7 @@ from estimator.data.layout import GraspNetLayout  # noqa: E402
 from estimator.data.models import ply_counts, write_model_files  # noqa: E402
 from estimator.data.reader import GraspNetReader  # noqa: E402
 from estimator.evaluate import EvalConfig, FrameResult, SplitResult, dump_path, evaluate_scenes  # noqa: E402
-from estimator.geometry import generate_views, transform_points, viewpoint_to_rotation  # noqa: E402
+from estimator.geometry import transform_points  # noqa: E402
 from estimator.grasp import GraspSet  # noqa: E402
 from sim.datagen import load_preset  # noqa: E402
 
@@ -93,22 +93,8 @@ def ensure_side_venv(venv: Path, python: str) -> Path:
 
 # --- dumps -----------------------------------------------------------------------------------
 def ground_truth(reader: GraspNetReader, scene: int, ann: int, per_object: int = 100) -> GraspSet:
-    """The ``per_object`` lowest-mu labelled grasps of each object, collision-free in the scene (camera frame)."""
-    meta = reader.meta(scene, ann)
-    ids = list(reader.object_ids(scene))
-    collisions = reader.collision_labels(scene)
-    views = generate_views()
-    sets = []
-    for obj, T in zip(meta.object_ids, meta.poses):
-        label = reader.grasp_label(int(obj))
-        ok = (label.scores > 0) & ~collisions[ids.index(obj)]
-        cells = np.argwhere(ok)[np.argsort(label.scores[ok], kind="stable")[:per_object]]
-        off = label.offsets[tuple(cells.T)]
-        g = GraspSet.create(score=1.1 - label.scores[tuple(cells.T)], width=off[:, 2], depth=off[:, 1],
-                            rotation=viewpoint_to_rotation(-views[cells[:, 1]], off[:, 0]),
-                            translation=label.points[cells[:, 0]], object_id=obj)
-        sets.append(g.transformed(T))
-    g = GraspSet.concatenate(sets)
+    """The reader's labelled grasps (the ``per_object`` lowest-mu collision-free ones per object, camera frame)."""
+    g = reader.labelled_grasps(scene, ann, per_object)
     # mu has ten levels, so scores tie; both evaluators sort by score (graspnetAPI with an unstable argsort)
     # before the 10-per-object cap and NMS, so ties would let them evaluate different grasps.  Distinct
     # scores, 1e-3 apart at most, keep the mu order and make the choice the same.

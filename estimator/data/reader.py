@@ -31,7 +31,8 @@ from scipy.spatial import cKDTree
 from estimator.config import check
 from estimator.data.graspness import GRASPNESS_MU_MAX, best_views
 from estimator.data.layout import GraspNetLayout, load_splits
-from estimator.geometry import generate_views, transform_points
+from estimator.geometry import generate_views, transform_points, viewpoint_to_rotation
+from estimator.grasp import GraspSet
 
 __all__ = [
     "DatasetFileError",
@@ -488,6 +489,26 @@ class GraspNetReader:
         while len(self._labels) > self._label_cache_size:
             self._labels.popitem(last=False)
         return label
+
+    def labelled_grasps(self, scene: int, ann: int, per_object: int = 100) -> GraspSet:
+        """The ``per_object`` lowest-mu labelled grasps of each object of a frame that are collision-free
+        in the scene, in the camera frame, scored 1.1 - mu (best first per object, ``object_id`` set):
+        a ground-truth dump for evaluator tests and benchmarks."""
+        meta = self.meta(scene, ann)
+        ids = list(self.object_ids(scene))
+        collisions = self.collision_labels(scene)
+        views = generate_views()
+        sets = []
+        for obj, T in zip(meta.object_ids, meta.poses):
+            label = self.grasp_label(int(obj))
+            ok = (label.scores > 0) & ~collisions[ids.index(obj)]
+            cells = np.argwhere(ok)[np.argsort(label.scores[ok], kind="stable")[:per_object]]
+            off = label.offsets[tuple(cells.T)]
+            g = GraspSet.create(score=1.1 - label.scores[tuple(cells.T)], width=off[:, 2], depth=off[:, 1],
+                                rotation=viewpoint_to_rotation(-views[cells[:, 1]], off[:, 0]),
+                                translation=label.points[cells[:, 0]], object_id=obj)
+            sets.append(g.transformed(T))
+        return GraspSet.concatenate(sets)
 
     def model_points(self, obj: int) -> NDArray[np.float64]:
         """(P, 3) points of ``models/XXX/nontextured.ply`` (object frame) [m]."""

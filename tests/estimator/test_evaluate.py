@@ -12,7 +12,7 @@ from estimator.config import ConfigError
 from estimator.data.reader import DatasetFileError, GraspNetReader
 from estimator.eval_cli import main
 from estimator.evaluate import EvalConfig, FrameResult, SplitResult, dump_path, evaluate_scenes, frame_precision
-from estimator.geometry import generate_views, transform_points, viewpoint_to_rotation
+from estimator.geometry import transform_points
 from estimator.grasp import GraspSet
 from tests.estimator.mini_data import mini_root
 
@@ -44,24 +44,8 @@ def test_ap_columns():
 
 
 # --- on generated frames -------------------------------------------------------------------
-def _ground_truth(reader, scene, ann, per_object=100):
-    """The best labelled grasps (lowest mu, collision-free in the scene) in the camera frame."""
-    meta = reader.meta(scene, ann)
-    ids = list(reader.object_ids(scene))
-    collisions = reader.collision_labels(scene)
-    views = generate_views()
-    sets = []
-    for obj, T in zip(meta.object_ids, meta.poses):
-        label = reader.grasp_label(int(obj))
-        ok = (label.scores > 0) & ~collisions[ids.index(obj)]
-        cells = np.argwhere(ok)[np.argsort(label.scores[ok], kind="stable")[:per_object]]
-        off = label.offsets[tuple(cells.T)]
-        R = viewpoint_to_rotation(-views[cells[:, 1]], off[:, 0])
-        mu = label.scores[tuple(cells.T)]
-        g = GraspSet.create(score=1.1 - mu, width=off[:, 2], depth=off[:, 1], rotation=R,
-                            translation=label.points[cells[:, 0]], object_id=obj)
-        sets.append(g.transformed(T))
-    return GraspSet.concatenate(sets)
+def _ground_truth(reader, scene, ann):
+    return reader.labelled_grasps(scene, ann)
 
 
 def _random(reader, scene, ann, rng, n=200):
