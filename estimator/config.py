@@ -17,6 +17,7 @@ Example:
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 import types
@@ -28,7 +29,8 @@ import yaml
 
 T = TypeVar("T")
 
-__all__ = ["ALLOW_INF", "ConfigError", "check", "from_dict", "load_config", "load_yaml", "resolve_path", "to_dict"]
+__all__ = ["ALLOW_INF", "ConfigError", "check", "from_dict", "int_at_least", "load_config", "load_yaml", "resolve_path",
+           "to_dict"]
 
 # Field metadata of a float field (or list of floats) that may be +-inf, e.g. a distance without limit.
 ALLOW_INF = {"allow_inf": True}
@@ -242,3 +244,16 @@ def to_dict(obj: Any) -> Any:
     if isinstance(obj, Path):
         return str(obj)
     return obj
+
+
+def int_at_least(minimum: int):
+    """argparse type: an integer >= ``minimum`` (argparse names the flag in its message)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        return value
+    return parse

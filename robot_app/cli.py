@@ -22,7 +22,7 @@ import logging
 import sys
 from pathlib import Path
 
-from estimator.config import ConfigError
+from estimator.config import ConfigError, int_at_least
 
 __all__ = ["main"]
 
@@ -30,29 +30,16 @@ EXIT_FAULT = 1
 EXIT_CONFIG = 2
 
 
-def _count(minimum: int):
-    """argparse type: an integer >= ``minimum`` (argparse names the flag in its message)."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
-        return value
-    return parse
-
-
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="clutter-removal", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="Config reference: configs/app/mock_demo.yaml and configs/app/cr5_d435.yaml.")
     p.add_argument("--config", required=True, type=Path, help="app YAML (configs/app/*.yaml)")
-    p.add_argument("--max-attempts", type=_count(1), default=None, help="override stop.max_attempts (>= 1)")
+    p.add_argument("--max-attempts", type=int_at_least(1), default=None, help="override stop.max_attempts (>= 1)")
     p.add_argument("--run-dir", type=Path, default=None, help="run folder (default: <run_root>/<UTC timestamp>)")
     p.add_argument("--confirm-real-robot", action="store_true",
                    help="required to move a real robot (backend: real)")
-    p.add_argument("--seed", type=_count(0), default=None, help="override the mock world's seed (>= 0)")
+    p.add_argument("--seed", type=int_at_least(0), default=None, help="override the mock world's seed (>= 0)")
     p.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return p
 

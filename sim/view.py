@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 from PIL import Image
 
-from estimator.config import ConfigError
+from estimator.config import ConfigError, int_at_least
 from sim.noise import load_noise_config
 from sim.objects import ObjectLibrary
 from sim.render import PinholeCamera, Render, look_at, object_colors
@@ -59,26 +59,13 @@ def objects_png(render: Render) -> NDArray[np.uint8]:
     return out
 
 
-def _at_least(minimum: int):
-    """argparse type: an integer >= ``minimum`` (argparse names the flag in its message)."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
-        return value
-    return parse
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point; exit code 0, 1 when the PNGs cannot be written, 2 for a bad noise file or flag."""
     parser = argparse.ArgumentParser(prog="mock-view", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, required=True, help="output directory for the PNGs")
-    parser.add_argument("--seed", type=_at_least(0), default=0, help="scene seed (default 0)")
+    parser.add_argument("--seed", type=int_at_least(0), default=0, help="scene seed (default 0)")
     parser.add_argument("--layout", choices=("packed", "pile"), default="packed")
-    parser.add_argument("--num-objects", type=_at_least(1), default=5)
+    parser.add_argument("--num-objects", type=int_at_least(1), default=5)
     parser.add_argument("--split", choices=("seen", "novel", "all"), default="seen")
     parser.add_argument("--noise", type=Path, default=None, help="noise YAML (default: exact depth)")
     parser.add_argument("--hd", action="store_true", help="render 1280x720 instead of 640x480")
