@@ -112,6 +112,10 @@ class DobotCR5Robot(Robot):
         self._motion: CommandChannel | None = None
         self._reader: FeedbackReader | None = None
         self._stop_requested = threading.Event()
+        # Held while a motion command is checked against the stop flag and sent: stop() waits for
+        # it (briefly) so a ServoJ/MovJ checked before the flag was set cannot reach the controller
+        # after the Stop.
+        self._motion_send = threading.Lock()
 
     # --- connection -----------------------------------------------------------------------
     @property
@@ -350,8 +354,15 @@ class DobotCR5Robot(Robot):
 
     def stop(self) -> None:
         """Stop now: V4 ``Stop()`` / V3 ``ResetRobot()``; ends a running execute().  Never raises."""
-        self._stop_requested.set()
-        self._send_stop()
+        self._stop_requested.set()  # no motion command starts after this
+        # Let a motion command already past its check finish sending, so the Stop goes out last;
+        # a motion channel that hangs must not hold the Stop back for longer than this.
+        sent_last = self._motion_send.acquire(timeout=min(self.config.reply_timeout_s, 0.25))
+        try:
+            self._send_stop()
+        finally:
+            if sent_last:
+                self._motion_send.release()
 
     def _send_stop(self) -> int | None:
         """Best-effort stop; returns its ErrorID (evidence for :meth:`diagnose`) or None."""
@@ -456,6 +467,14 @@ class DobotCR5Robot(Robot):
         if time.monotonic() > deadline:
             raise RobotTimeout(f"{what} did not finish before the execute() deadline")
 
+    def _send_motion(self, motion: CommandChannel, reader: FeedbackReader, deadline: float, what: str,
+                     command: str) -> Reply:
+        """Check that the motion may go on (no stop, no fault, in time), then send ``command``; the
+        check and the send are one step with respect to :meth:`stop`."""
+        with self._motion_send:
+            self._check_running(reader, deadline, what)
+            return motion.request(command)
+
     def _stream_servoj(
         self, motion: CommandChannel, reader: FeedbackReader, trajectory: Trajectory, deadline: float
     ) -> None:
@@ -471,7 +490,6 @@ class DobotCR5Robot(Robot):
         points = _resample(trajectory, cfg.servo_period_s)
         due = time.monotonic()
         for i, q in enumerate(points):
-            self._check_running(reader, deadline, "ServoJ streaming")
             late_s = time.monotonic() - due
             if late_s > cfg.servoj_max_lag_s:
                 raise RobotTimeout(
@@ -480,7 +498,9 @@ class DobotCR5Robot(Robot):
                 )
             if late_s > 0:
                 due += late_s  # re-time the rest of the stream
-            motion.request(servoj_command(q, cfg.servoj_time_s, cfg.servoj_aheadtime, cfg.servoj_gain, self.protocol))
+            self._send_motion(motion, reader, deadline, "ServoJ streaming",
+                              servoj_command(q, cfg.servoj_time_s, cfg.servoj_aheadtime, cfg.servoj_gain,
+                                             self.protocol))
             due += cfg.servo_period_s
             pause_s = due - time.monotonic()
             if pause_s > 0:
@@ -492,8 +512,7 @@ class DobotCR5Robot(Robot):
         """Queue the waypoints; returns the last V4 command id (None on V3, which has no ids)."""
         last_id = None
         for q in _waypoints(trajectory, self.config.movj_waypoint_period_s):
-            self._check_running(reader, deadline, "queueing MovJ")
-            reply = motion.request(movj_joint_command(q, self.protocol))
+            reply = self._send_motion(motion, reader, deadline, "queueing MovJ", movj_joint_command(q, self.protocol))
             if self.protocol == "v4":
                 ids = reply.ints()
                 if len(ids) != 1:
