@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _results import write_section  # noqa: E402
 
 from robot_app.app_config import EstimatorSpec, load_app_config  # noqa: E402
-from robot_app.backends.factory import parse_mock  # noqa: E402
+from robot_app.backends.registry import parse_mock  # noqa: E402
 from robot_app.session import open_session  # noqa: E402
 
 

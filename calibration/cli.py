@@ -70,8 +70,9 @@ class CalibrationConfig:
             taken while moving).
         frame_timeout_s: camera read timeout [s].
         backend: ``mock`` (the ``mock`` section) or ``real`` (the devices of ``app_config``).
-        app_config: an app YAML (``configs/app/*.yaml``): the real robot and camera, the workspace (table
-            frame) and the safety limits; required for ``real``, optional for ``mock`` (defaults otherwise).
+        app_config: an app YAML (``configs/app/*.yaml``): the real robot and camera and the safety
+            limits; required for ``real``, optional for ``mock`` (defaults otherwise).  The table frame
+            and controller period are the cell's, named by ``robot_config``.
         mock: the mock world, its true camera mount and where the board lies.
     """
 
@@ -286,7 +287,7 @@ def _devices(cfg: CalibrationConfig, model, capture_dir: Path, config_dir: Path)
     else:
         app = replace(base, backend="real")
     devices = make_devices(app, model)
-    safety = SafetyLayer(model, app.safety, app.workspace)
+    safety = SafetyLayer(model, app.safety)
     robot = GuardedRobot(devices.robot, safety)
     true = devices.mock_world.T_flange_camera_true if cfg.backend == "mock" else None
     with robot, devices.camera:

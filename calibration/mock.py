@@ -40,7 +40,7 @@ class MockCalibrationConfig:
         world: settings of ``robot_app.backends.mock.MockConfig`` (seed, mount_error_m, mount_error_deg,
             depth_noise, ...), without ``board``: that is made from the calibration's board.  Without ``scene``
             or ``scene_file`` the table is empty (objects would hide the board).
-        board_center_table_m: board centre on the table, in the table frame (origin at the workspace centre) [m].
+        board_center_table_m: board centre on the table, in the cell's table frame (origin at the workspace centre) [m].
         board_yaw_rad: rotation of the board about the table's z axis [rad].
         print_margin_m: white margin of the print around the chessboard [m].
         texture_px_per_square: texture resolution (about 4 px/mm by default: finer than the camera sees).
@@ -75,7 +75,8 @@ def mock_app_config(
 
     Args:
         robot_config: the robot YAML the devices are built for.
-        base: an app config whose workspace (table frame) and safety limits to use; defaults otherwise.
+        base: an app config whose safety limits to use; defaults otherwise (the table frame is the cell's,
+            named by ``robot_config``).
         base_dir: folder that relative paths inside ``mock.world`` (e.g. ``scene_file``) are relative to.
     """
     folder = Path(folder).resolve()  # the world reads these files back wherever the working directory is

@@ -21,20 +21,20 @@ from typing import Any
 import numpy as np
 import torch
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
+from estimator.boxes import COLLISION_BOXES, gripper_boxes, points_in_boxes
 from estimator.geometry import transform_points
 from estimator.grasp import GraspSet
+from estimator.gripper import GripperConfig
 from estimator.model.checkpoint import load_checkpoint, save_checkpoint
 from estimator.model.config import CollisionConfig, EstimatorConfig
 from estimator.model.network import CrossViewGraspNet, decode_grasps
-from estimator.pointcloud import cloud_from_depth, in_box, sample_points, voxel_downsample
+from estimator.pointcloud import cloud_from_depth, sample_points, voxel_downsample
 
 __all__ = [
     "GraspEstimator",
     "cloud_from_depth",
     "collision_mask",
-    "in_box",
     "load",
     "load_estimator",
     "sample_points",
@@ -42,40 +42,32 @@ __all__ = [
 ]
 
 
+def collision_gripper(config: CollisionConfig, height_m: float) -> GripperConfig:
+    """The gripper box model of :func:`collision_mask` (graspnet-baseline's ModelFreeCollisionDetector)
+    as a :class:`GripperConfig`: fingers of length L and width f, a palm as thick as a finger, and an
+    approach corridor of ``max(approach_dist, f)`` behind it."""
+    f = config.finger_width_m
+    return GripperConfig(name="model-free collision", max_width_m=1.0, min_width_m=0.0, height_m=height_m,
+                         finger_width_m=f, finger_length_m=config.finger_length_m, palm_thickness_m=f,
+                         approach_corridor_m=max(config.approach_dist_m, f))
+
+
 def collision_mask(grasps: GraspSet, scene_points: NDArray, config: CollisionConfig) -> NDArray[np.bool_]:
     """(N,) bool, true where a grasp collides with the scene (ModelFreeCollisionDetector).
 
-    In each grasp's frame (q = R^T (p - t); d depth, w width, h height, L finger length, f
-    finger width, a = max(approach_dist, f)), the scene (voxel-downsampled) counts inside
-    the fingers x in (d - L, d), w/2 < |y| < w/2 + f; the palm x in (d - L - f, d - L]; the
-    approach corridor x in (d - L - f - a, d - L - f], |y| < w/2 + f for both; all with
-    |z| < h/2.  A grasp collides when count / (box volume / voxel^3) > collision_thresh.
+    The scene (voxel-downsampled) is counted inside the fingers, palm and approach corridor of
+    :func:`collision_gripper` (``estimator.boxes.gripper_boxes``, each grasp at its own height);
+    a grasp collides when count / (box volume / voxel^3) > collision_thresh.
     """
     n = len(grasps)
     scene = voxel_downsample(np.asarray(scene_points, dtype=np.float64), config.voxel_size_m)
     if n == 0 or len(scene) == 0:
         return np.zeros(n, dtype=bool)
-    L, f = config.finger_length_m, config.finger_width_m
-    a = max(config.approach_dist_m, f)
-    d, w, h = grasps.depth, grasps.width, grasps.height
-    # candidates: scene points within the sphere around each grasp's gripper bounding box
-    back = L + f + a
-    centre = grasps.translation + grasps.approach * (d - back / 2.0)[:, None]
-    radius = np.sqrt((back / 2.0) ** 2 + (w / 2.0 + f) ** 2 + (h / 2.0) ** 2)
-    lists = cKDTree(scene).query_ball_point(centre, radius)
-    owner = np.repeat(np.arange(n), [len(c) for c in lists])
-    if len(owner) == 0:
-        return np.zeros(n, dtype=bool)
-    cand = np.concatenate([np.asarray(c, dtype=np.int64) for c in lists])
-    q = np.einsum("kj,kji->ki", scene[cand] - grasps.translation[owner], grasps.rotation[owner])
-    d, w, h = d[owner], w[owner], h[owner]
-    x, y, z = q[:, 0], q[:, 1], q[:, 2]
-    in_z = np.abs(z) < h / 2.0
-    finger = (x > d - L) & (x < d) & (np.abs(y) > w / 2.0) & (np.abs(y) < w / 2.0 + f)
-    behind = (x <= d - L) & (x > d - L - f - a) & (np.abs(y) < w / 2.0 + f)
-    count = np.bincount(owner[in_z & (finger | behind)], minlength=n)
-    volume = (grasps.height * L * f * 2 + grasps.height * (grasps.width + 2 * f) * (f + a)) / config.voxel_size_m**3
-    return count / volume > config.collision_thresh
+    boxes = gripper_boxes(collision_gripper(config, 1.0), grasps.width, grasps.depth)[:, list(COLLISION_BOXES)]
+    boxes[..., 2] *= grasps.height[:, None, None]  # the unit-height boxes at each grasp's height
+    counts = points_in_boxes(scene, grasps.rotation, grasps.translation, boxes).sum(axis=1)
+    volume = np.prod(boxes[:, :, 1] - boxes[:, :, 0], axis=-1).sum(axis=1) / config.voxel_size_m**3
+    return counts / volume > config.collision_thresh
 
 
 def _cloud(name: str, points: ArrayLike) -> NDArray[np.float64]:
@@ -147,8 +139,8 @@ class GraspEstimator:
             aux_pts = _cloud("aux", aux)
             aux_in_ref = transform_points(T, aux_pts)
         if inf.workspace is not None:
-            ref_pts = ref_pts[in_box(ref_pts, inf.workspace)]
-            keep = in_box(aux_in_ref, inf.workspace)
+            ref_pts = ref_pts[inf.workspace.contains(ref_pts)]
+            keep = inf.workspace.contains(aux_in_ref)
             aux_pts, aux_in_ref = aux_pts[keep], aux_in_ref[keep]
         if len(ref_pts) == 0:
             return GraspSet.empty()

@@ -11,7 +11,7 @@ It sees only what the cameras saw, never a simulator's meshes:
    reference camera's viewing direction, since the table is in front of it) at the GraspNet depths;
 5. score each grasp by the antipodal force-closure test on the observed normals
    (``estimator.analysis.force_closure_mu``) and drop grasps whose fingers, palm or approach
-   corridor hold observed points (``estimator.analysis.any_point_in_boxes``) or that are empty;
+   corridor hold observed points (``estimator.boxes.any_point_in_boxes``) or that are empty;
 6. NMS and top-k; grasps are returned in the reference camera frame (GraspNet convention).
 """
 
@@ -24,17 +24,8 @@ import open3d as o3d
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from estimator.analysis import (
-    BOX_CORRIDOR,
-    BOX_INNER,
-    BOX_LEFT,
-    BOX_PALM,
-    BOX_RIGHT,
-    FingerContacts,
-    any_point_in_boxes,
-    force_closure_mu,
-    gripper_boxes,
-)
+from estimator.analysis import FingerContacts, force_closure_mu
+from estimator.boxes import BOX_CORRIDOR, BOX_INNER, BOX_LEFT, BOX_PALM, BOX_RIGHT, any_point_in_boxes, gripper_boxes
 from estimator.config import check
 from estimator.geometry import transform_points
 from estimator.grasp import GraspSet

@@ -8,23 +8,35 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimator.geometry import transform_points
-from estimator.model.config import WorkspaceBox
+from estimator.cell import Box
 
-__all__ = ["cloud_from_depth", "in_box", "sample_points", "voxel_downsample", "voxel_first_indices"]
+__all__ = ["cloud_from_depth", "depth_image_points", "sample_indices", "sample_points", "voxel_downsample",
+           "voxel_first_indices"]
 
 
-def in_box(points: NDArray, box: WorkspaceBox, T_box_points: ArrayLike | None = None) -> NDArray[np.bool_]:
-    """(N,) bool: points (N, 3), moved into the box frame by ``T_box_points`` (identity when
-    None), lie inside ``box`` (bounds inclusive)."""
-    p = points if T_box_points is None else transform_points(T_box_points, points)
-    return np.all((p >= np.asarray(box.min_m)) & (p <= np.asarray(box.max_m)), axis=1)
+def _intrinsics(K: ArrayLike) -> NDArray[np.float64]:
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3) or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise ValueError(f"K must be a (3, 3) intrinsic matrix with fx, fy > 0, got {K.tolist()}")
+    return K
+
+
+def depth_image_points(depth_m: ArrayLike, K: ArrayLike) -> NDArray[np.float64]:
+    """The project's one back-projection: an organised cloud (H, W, 3) [m] in the camera frame,
+    z = depth, x = (u - cx) z / fx, y = (v - cy) z / fy (pixel centres at integer u, v); a pixel
+    without depth (0) gives (0, 0, 0)."""
+    depth = np.asarray(depth_m, dtype=np.float64)
+    if depth.ndim != 2:
+        raise ValueError(f"depth_m must be an (H, W) image, got shape {depth.shape}")
+    K = _intrinsics(K)
+    v, u = np.indices(depth.shape)
+    return np.stack([(u - K[0, 2]) * depth / K[0, 0], (v - K[1, 2]) * depth / K[1, 1], depth], axis=-1)
 
 
 def cloud_from_depth(
     depth_m: ArrayLike,
     K: ArrayLike,
-    workspace: WorkspaceBox | None = None,
+    workspace: Box | None = None,
     T_box_camera: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Back-project a depth image into a camera-frame cloud.
@@ -43,28 +55,26 @@ def cloud_from_depth(
         raise ValueError(f"depth_m must be an (H, W) image, got shape {depth.shape}")
     if not np.issubdtype(depth.dtype, np.floating):
         raise ValueError(f"depth_m must be float metres, got {depth.dtype} (millimetres? divide by 1000)")
-    K = np.asarray(K, dtype=np.float64)
-    if K.shape != (3, 3) or K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise ValueError(f"K must be a (3, 3) intrinsic matrix with fx, fy > 0, got {K.tolist()}")
-    v, u = np.indices(depth.shape)
-    z = depth.astype(np.float64)
-    valid = np.isfinite(z) & (z > 0)
-    z = z[valid]
-    x = (u[valid] - K[0, 2]) * z / K[0, 0]
-    y = (v[valid] - K[1, 2]) * z / K[1, 1]
-    points = np.stack([x, y, z], axis=1)
+    valid = np.isfinite(depth) & (depth > 0)
+    points = depth_image_points(np.where(valid, depth, 0.0), K)[valid]
     if workspace is not None:
-        points = points[in_box(points, workspace, T_box_camera)]
+        points = points[workspace.contains(points, T_box_camera)]
     return points
 
 
-def sample_points(points: NDArray, num_points: int, rng: np.random.Generator) -> NDArray:
-    """Exactly ``num_points`` rows: a random subset, or (GSNet) all rows plus random repeats."""
-    n = len(points)
+def sample_indices(n: int, num_points: int, rng: np.random.Generator) -> NDArray[np.int64]:
+    """GSNet's sampling: ``num_points`` distinct indices of ``range(n)``, or all of them plus
+    random repeats when ``n < num_points``.  ``n == 0`` raises ValueError."""
+    if n <= 0:
+        raise ValueError("cannot sample points from an empty cloud (the mask selects nothing)")
     if n >= num_points:
-        index = rng.choice(n, num_points, replace=False)
-    else:
-        index = np.concatenate([np.arange(n), rng.choice(n, num_points - n, replace=True)])
+        return rng.choice(n, num_points, replace=False).astype(np.int64)
+    return np.concatenate([np.arange(n), rng.choice(n, num_points - n, replace=True)]).astype(np.int64)
+
+
+def sample_points(points: NDArray, num_points: int, rng: np.random.Generator) -> NDArray:
+    """Exactly ``num_points`` rows of ``points`` chosen by :func:`sample_indices`."""
+    index = sample_indices(len(points), num_points, rng)
     return points[index]
 
 

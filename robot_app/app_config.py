@@ -16,6 +16,7 @@ from typing import Literal
 import numpy as np
 
 from estimator.config import ConfigError, check, load_config, resolve_path
+from robot_app.backends.registry import BackendSpec, parse_backend, parse_mock
 
 __all__ = [
     "AppConfig",
@@ -23,51 +24,32 @@ __all__ = [
     "ObservationConfig",
     "SafetyConfig",
     "SelectionConfig",
+    "SegmentationConfig",
     "StopConfig",
-    "WorkspaceConfig",
     "load_app_config",
 ]
 
 
 @dataclass(frozen=True)
-class WorkspaceConfig:
-    """The table area to clear, in the robot base frame.
+class SegmentationConfig:
+    """How the observed clouds are cropped and objects told from the table.  The table plane and
+    the workspace box come from the cell (``estimator.cell.CellConfig``, via the robot model).
 
     Attributes:
-        center_base_m: point on the table surface at the workspace centre [m].
-        size_m: x and y extent of the area [m] (VGN/GIGA: 0.3 x 0.3).
-        height_m: height above the table that still belongs to the workspace [m].
         min_object_height_m: points lower than this above the table count as table [m].
         min_object_points: fewer object points than this in the reference view means "empty".
         crop_below_m: the clouds keep points this far below the table plane, so the estimator sees
             the table despite depth and calibration errors [m].
     """
 
-    center_base_m: tuple[float, float, float] = (0.45, 0.0, 0.0)
-    size_m: tuple[float, float] = (0.3, 0.3)
-    height_m: float = 0.25
     min_object_height_m: float = 0.008
     min_object_points: int = 80
     crop_below_m: float = 0.03
 
     def __post_init__(self) -> None:
-        check(all(s > 0 for s in self.size_m), "size_m", f"must be > 0, got {list(self.size_m)}")
-        check(self.height_m > 0, "height_m", f"must be > 0, got {self.height_m}")
         check(self.min_object_height_m >= 0, "min_object_height_m", "must be >= 0")
         check(self.min_object_points >= 1, "min_object_points", "must be >= 1")
-
-    @property
-    def table_z_m(self) -> float:
-        return self.center_base_m[2]
-
-    def box(self, margin_m: float = 0.0, below_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """(lo, hi) corners (3,) in base of the workspace volume, grown by ``margin_m`` in x/y and
-        reaching ``below_m`` under the table plane."""
-        c = np.asarray(self.center_base_m)
-        half = np.array([self.size_m[0] / 2 + margin_m, self.size_m[1] / 2 + margin_m])
-        lo = np.array([c[0] - half[0], c[1] - half[1], c[2] - below_m])
-        hi = np.array([c[0] + half[0], c[1] + half[1], c[2] + self.height_m])
-        return lo, hi
+        check(self.crop_below_m >= 0, "crop_below_m", "must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -158,8 +140,8 @@ class SafetyConfig:
         limit_margin: fraction of the robot's velocity/acceleration limits allowed (<= 1).
         speed_factor_cap_percent: highest controller speed factor the app may set.
         tcp_box_margin_m: the TCP may leave the workspace volume by this much in x/y ...
-        tcp_box_height_m: ... and rise to this height above the table.
-        table_clearance_m: the TCP must stay this far above the table plane.
+        tcp_box_height_m: ... and rise to this height above the table (its lowest height is the
+            cell's ``tcp_clearance_m``).
         start_tolerance_rad: a trajectory must start this close to the measured joints.
     """
 
@@ -167,7 +149,6 @@ class SafetyConfig:
     speed_factor_cap_percent: int = 50
     tcp_box_margin_m: float = 0.45
     tcp_box_height_m: float = 1.0
-    table_clearance_m: float = 0.002
     start_tolerance_rad: float = 0.01
 
     def __post_init__(self) -> None:
@@ -175,7 +156,6 @@ class SafetyConfig:
         check(1 <= self.speed_factor_cap_percent <= 100, "speed_factor_cap_percent", "must be in [1, 100]")
         check(self.tcp_box_margin_m >= 0, "tcp_box_margin_m", "must be >= 0")
         check(self.tcp_box_height_m > 0, "tcp_box_height_m", "must be > 0")
-        check(self.table_clearance_m >= 0, "table_clearance_m", "must be >= 0")
         check(self.start_tolerance_rad > 0, "start_tolerance_rad", "must be > 0")
 
 
@@ -207,38 +187,16 @@ class EstimatorSpec:
 
 
 @dataclass(frozen=True)
-class BackendSpec:
-    """A backend choice: ``type`` plus its settings, inline or from a YAML file (not both).
-
-    The settings are validated against the backend's own config dataclass when the app config
-    loads (``robot_app.backends.factory.parse_backend``), so a typo fails before anything moves.
-
-    Attributes:
-        type: ``dobot`` (robot), ``realsense`` (camera), ``ag95`` or ``digital`` (gripper).
-        config_file: YAML holding the settings, relative to the app config.
-        settings: the settings inline.
-    """
-
-    type: str
-    config_file: Path | None = None
-    settings: dict = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        check(self.config_file is None or not self.settings, "settings", "give config_file or settings, not both")
-
-
-@dataclass(frozen=True)
 class AppConfig:
     """One clutter-removal set-up.
 
     Attributes:
-        robot_config: the robot model YAML (``configs/robot/cr5.yaml``).
+        robot_config: the robot model YAML (``configs/robot/cr5.yaml``); it names the cell YAML,
+            which states the table, workspace, clearances, controller period and speed factor.
         backend: ``mock`` (simulated world) or ``real`` (the lab robot; needs confirmation to move).
         robot, camera, gripper: real backends (ignored by ``mock``).
         mock: mock-world settings (ignored by ``real``).
         drop_q_rad: joint configuration above the drop zone.
-        speed_factor_percent: controller speed factor for real robots.
-        controller_period_s: trajectory sampling period.
         run_root: where ``runs/<timestamp>`` folders go (relative to the working directory).
         base_dir: the folder of the app YAML (set by the loader; mock files resolve against it).
     """
@@ -250,14 +208,12 @@ class AppConfig:
     gripper: BackendSpec | None = None
     mock: dict = field(default_factory=dict)
     estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
-    workspace: WorkspaceConfig = field(default_factory=WorkspaceConfig)
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     stop: StopConfig = field(default_factory=StopConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     drop_q_rad: tuple[float, float, float, float, float, float] = (-1.2, -0.3, -1.6, -1.2, 1.5708, 0.0)
-    speed_factor_percent: int = 30
-    controller_period_s: float = 0.008
     run_root: Path = Path("runs")
     base_dir: Path | None = None
 
@@ -265,10 +221,6 @@ class AppConfig:
         if self.backend == "real":
             for name in ("robot", "camera", "gripper"):
                 check(getattr(self, name) is not None, name, "required when backend is real")
-        check(1 <= self.speed_factor_percent <= 100, "speed_factor_percent", "must be in [1, 100]")
-        check(self.speed_factor_percent <= self.safety.speed_factor_cap_percent, "speed_factor_percent",
-              f"exceeds safety.speed_factor_cap_percent ({self.safety.speed_factor_cap_percent})")
-        check(0.001 <= self.controller_period_s <= 0.1, "controller_period_s", "must be in [0.001, 0.1] s")
 
 
 def _check_device_exists(device: str, source: str) -> None:
@@ -304,8 +256,6 @@ def load_app_config(path: str | Path) -> AppConfig:
             raise ConfigError(f"file not found: {estimator.checkpoint}", source=str(path), key="estimator.checkpoint")
     if estimator.type == "learned":
         _check_device_exists(estimator.device, str(path))
-    from robot_app.backends.factory import parse_backend, parse_mock
-
     backends = {}
     for kind in ("robot", "camera", "gripper"):
         spec = getattr(cfg, kind)

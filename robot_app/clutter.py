@@ -14,7 +14,7 @@ OPERATOR_STOP, the signal named and exit code 128 + signal number.  Every state 
 event in ``events.jsonl``.
 
 The machine sees devices only through ``robot_app.backends.base`` and grasps only through the
-``GraspEstimator`` protocol, so the mock world, the lab robot, the learned model and the
+``GraspPredictor`` protocol, so the mock world, the lab robot, the learned model and the
 model-free sampler are interchangeable.
 """
 
@@ -33,9 +33,9 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from estimator.cell import Box
 from estimator.geometry import look_at, transform_points
 from estimator.grasp import GraspSet
-from estimator.model.config import WorkspaceBox
 from estimator.pointcloud import cloud_from_depth, voxel_first_indices
 from robot_app.app_config import AppConfig
 from robot_app.backends.base import BackendError, Camera, Gripper, RGBDFrame
@@ -46,7 +46,7 @@ from robot_app.safety import GuardedRobot, SafetyViolation
 from robot_app.selection import CandidateRejection, select_candidates
 from robot_app.signals import OperatorStop, hold
 
-__all__ = ["AttemptOutcome", "ClutterRemoval", "GraspEstimator", "RunSummary", "State", "StopReason"]
+__all__ = ["AttemptOutcome", "ClutterRemoval", "GraspPredictor", "RunSummary", "State", "StopReason"]
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +56,7 @@ log = logging.getLogger(__name__)
 HELD_WIDTH_TOLERANCE_M = 0.002
 
 
-class GraspEstimator(Protocol):
+class GraspPredictor(Protocol):
     """What the app needs from an estimator (learned model, model-free sampler, test double)."""
 
     name: str
@@ -168,13 +168,13 @@ class ClutterRemoval:
         model: the robot model (kinematics, limits, mounts).
         robot, camera, gripper: connected devices; ``robot`` must already be behind the safety
             layer (``robot_app.safety.GuardedRobot``), the single choke point for motion.
-        estimator: any ``GraspEstimator``.
+        estimator: any ``GraspPredictor``.
         runlog: where events, frames, candidates and the summary go.
         count_objects: optional oracle (mock world only) used for the summary, never for decisions.
     """
 
     def __init__(self, config: AppConfig, model: RobotModel, robot: GuardedRobot, camera: Camera, gripper: Gripper,
-                 estimator: GraspEstimator, runlog: RunLog, count_objects: Callable[[], int] | None = None,
+                 estimator: GraspPredictor, runlog: RunLog, count_objects: Callable[[], int] | None = None,
                  on_cycle: Callable[[dict], None] | None = None) -> None:
         self.cfg = config
         self.model = model
@@ -185,7 +185,7 @@ class ClutterRemoval:
         self.log = runlog
         self.count_objects = count_objects
         self.on_cycle = on_cycle
-        self.period_s = config.controller_period_s
+        self.period_s = model.cell.controller_period_s
         self._state = State.INIT
         self._n = _Counters()
 
@@ -213,12 +213,13 @@ class ClutterRemoval:
 
     def _plan_observation_poses(self) -> tuple[NDArray, NDArray | None, NDArray | None]:
         """(q_ref, q_aux, aux offset used); raises a fault if the reference pose is unreachable."""
-        centre = np.asarray(self.cfg.workspace.center_base_m)
+        centre = np.asarray(self.model.cell.table_origin_base_m)
         up = np.asarray(self.cfg.observation.image_up_base)
         T_ref = look_at(centre + [0.0, 0.0, self.cfg.observation.ref_height_m], centre, up)
         q_ref = self._observation_q(T_ref, self.model.home_q)
         if q_ref is None:
-            raise _Fault("reference observation pose is unreachable: check workspace.center_base_m/ref_height_m")
+            raise _Fault("reference observation pose is unreachable: check the cell's table_origin_base_m and "
+                         "observation.ref_height_m")
         if not self.cfg.observation.use_aux:
             return q_ref, None, None
         for offset in self.cfg.observation.aux_offsets_m:
@@ -238,22 +239,22 @@ class ClutterRemoval:
         self.log.save_frame(self._n.cycles, view, frame.color, frame.depth_m, frame.intrinsics.K, T_base_camera)
         return frame, q_meas, T_base_camera
 
-    def _crop_box(self) -> tuple[NDArray, NDArray]:
-        """(lo, hi) corners (3,) in base [m] of the box both clouds are cropped to."""
-        return self.cfg.workspace.box(margin_m=self.cfg.selection.workspace_margin_m,
-                                      below_m=self.cfg.workspace.crop_below_m)
+    def _crop_box(self) -> Box:
+        """The box (base frame) both clouds are cropped to."""
+        return self.model.cell.workspace_base(xy_margin_m=self.cfg.selection.workspace_margin_m,
+                                              below_m=self.cfg.segmentation.crop_below_m)
 
     def _clouds(self, views: _Views) -> tuple[NDArray, NDArray | None, NDArray | None, NDArray, NDArray]:
         """Both views cropped to the workspace: (ref cloud, aux cloud, each in its camera frame;
         T_ref_aux; the scene points of both views in base; the reference view's object points in base)."""
-        box = WorkspaceBox(*(tuple(c) for c in self._crop_box()))  # in the base frame
+        box = self._crop_box()
 
         def crop(frame: RGBDFrame, T_base_cam: NDArray) -> tuple[NDArray, NDArray]:
             p_cam = cloud_from_depth(frame.depth_m, frame.intrinsics.K, box, T_base_cam)
             return p_cam, transform_points(T_base_cam, p_cam)
 
         ref_cam, ref_base = crop(views.ref, views.T_base_ref)
-        objects = ref_base[ref_base[:, 2] > self.cfg.workspace.table_z_m + self.cfg.workspace.min_object_height_m]
+        objects = ref_base[ref_base[:, 2] > self.model.cell.table_z_base_m + self.cfg.segmentation.min_object_height_m]
         if views.aux is None:
             return ref_cam, None, None, ref_base, objects
         aux_cam, aux_base = crop(views.aux, views.T_base_aux)
@@ -280,7 +281,7 @@ class ClutterRemoval:
         grasps_base = grasps_ref.transformed(views.T_base_ref)
         with self._enter(State.SELECT):
             failed = np.array(self._n.failed_grasps).reshape(-1, 3)
-            ranked, rejected = select_candidates(grasps_base, self.model.gripper, self.cfg, failed)
+            ranked, rejected = select_candidates(grasps_base, self.model.gripper, self.cfg, self.model.cell, failed)
             scene = None
             if self.cfg.selection.collision_check:
                 scene = scene_base[voxel_first_indices(scene_base, self.cfg.selection.collision_voxel_m)]
@@ -331,7 +332,7 @@ class ClutterRemoval:
         views = self._observe(q_ref, q_aux)
         with self._enter(State.ESTIMATE):
             ref_cloud, aux_cloud, T_ref_aux, scene_base, objects_base = self._clouds(views)
-            if len(objects_base) < self.cfg.workspace.min_object_points:
+            if len(objects_base) < self.cfg.segmentation.min_object_points:
                 self.log.event("workspace_empty", cycle=n.cycles, object_points=len(objects_base))
                 return StopReason.WORKSPACE_EMPTY
             t0 = time.perf_counter()
@@ -385,7 +386,7 @@ class ClutterRemoval:
             with self._enter(State.INIT, estimator=self.estimator.name, objects_at_start=objects_at_start):
                 q_ref, q_aux, aux_offset = self._plan_observation_poses()
                 self.log.event("observation_poses", q_ref=q_ref, q_aux=q_aux, aux_offset_m=aux_offset,
-                               crop_box_base_m=self._crop_box())
+                               crop_box_base_m=[self._crop_box().min_m, self._crop_box().max_m])
             with self._enter(State.HOME):
                 self._move_to(self.model.home_q)
             reason = None

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from estimator.gripper import GripperConfig
 from robot_app.app_config import EstimatorSpec
-from robot_app.clutter import GraspEstimator
+from robot_app.clutter import GraspPredictor
 
 __all__ = ["make_estimator"]
 
 
-def make_estimator(spec: EstimatorSpec, gripper: GripperConfig) -> GraspEstimator:
+def make_estimator(spec: EstimatorSpec, gripper: GripperConfig) -> GraspPredictor:
     """The estimator of ``spec``; torch is imported only for ``learned``."""
     if spec.type == "model_free":
         from estimator.model_free import ModelFreeConfig, ModelFreeEstimator

@@ -26,6 +26,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
+from estimator.cell import CellConfig, load_cell
 from estimator.config import ConfigError, check, load_config, load_yaml
 from estimator.geometry import invert, make_transform
 from estimator.gripper import GripperConfig, load_gripper
@@ -86,9 +87,8 @@ class RobotConfig:
         min_position_rad / max_position_rad: optional position limits tighter than the URDF's [rad].
         hand_eye_file: calibration result; when the file exists its ``T_flange_camera`` overrides
             ``camera_mount``.
-        table_z_m: table plane height in the base frame [m].
-        table_clearance_m: every checked point must stay this far above the table [m].
-        controller_period_s: trajectory sampling period [s].
+        cell: the work-cell YAML (``estimator.cell.CellConfig``): table plane, workspace,
+            clearances, controller period, speed factor.
     """
 
     urdf: Path
@@ -101,9 +101,7 @@ class RobotConfig:
     min_position_rad: Vec6 | None = None
     max_position_rad: Vec6 | None = None
     hand_eye_file: Path | None = None
-    table_z_m: float = 0.0
-    table_clearance_m: float = 0.005
-    controller_period_s: float = 0.008
+    cell: Path = Path("../cell/cr5_table.yaml")
 
     def __post_init__(self) -> None:
         _check_vec(self.max_velocity_rad_s, "max_velocity_rad_s", 0.0, 4.0, "rad/s")
@@ -114,12 +112,6 @@ class RobotConfig:
         if self.min_position_rad is not None and self.max_position_rad is not None:
             for i, (lo, hi) in enumerate(zip(self.min_position_rad, self.max_position_rad)):
                 check(lo < hi, f"max_position_rad[{i}]", f"must be > min_position_rad[{i}] = {lo}, got {hi}")
-        check(math.isfinite(self.table_z_m) and abs(self.table_z_m) < 1.0, "table_z_m",
-              f"must be within 1 m of the base, got {self.table_z_m}")
-        check(0.0 <= self.table_clearance_m < 0.1, "table_clearance_m",
-              f"must be in [0, 0.1) m, got {self.table_clearance_m}")
-        check(0.001 <= self.controller_period_s <= 0.1, "controller_period_s",
-              f"must be in [0.001, 0.1] s, got {self.controller_period_s}")
 
 
 def read_T_flange_camera(path: str | Path) -> NDArray[np.float64]:
@@ -175,7 +167,9 @@ class RobotModel:
         T_flange_tcp, T_flange_camera: (4, 4) tool transforms.
         camera_from_hand_eye: True when ``T_flange_camera`` came from the hand-eye file.
         home_q: (6,) home configuration [rad].
-        table_z_m, table_clearance_m, controller_period_s: from the config.
+        cell: the :class:`~estimator.cell.CellConfig` the robot works in.
+        table_z_m, table_clearance_m, controller_period_s: the cell's table plane in the base frame,
+            body clearance and controller period (derived, for planning).
         link_names: URDF links in chain order (base_link first).
 
     Single-configuration calls share one Pinocchio data object: use one model per thread.
@@ -218,9 +212,13 @@ class RobotModel:
         self.max_velocity = np.array(config.max_velocity_rad_s, dtype=np.float64)
         self.max_acceleration = np.array(config.max_acceleration_rad_s2, dtype=np.float64)
         self.max_jerk = np.array(config.max_jerk_rad_s3, dtype=np.float64)
-        self.table_z_m = config.table_z_m
-        self.table_clearance_m = config.table_clearance_m
-        self.controller_period_s = config.controller_period_s
+        cell = base_dir / config.cell
+        if not cell.is_file():
+            raise ConfigError(f"cell config not found: {cell}", source=source, key="cell")
+        self.cell: CellConfig = load_cell(cell)
+        self.table_z_m = self.cell.table_z_base_m
+        self.table_clearance_m = self.cell.body_clearance_m
+        self.controller_period_s = self.cell.controller_period_s
 
         self.T_flange_tcp = make_transform(None, (0.0, 0.0, self.gripper.flange_to_tcp_m))
         hand_eye = base_dir / config.hand_eye_file if config.hand_eye_file is not None else None

@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
-from estimator.analysis import BOX_CORRIDOR, BOX_LEFT, BOX_PALM, BOX_RIGHT, gripper_boxes, points_in_boxes
+from estimator.boxes import BOX_CORRIDOR, BOX_LEFT, BOX_PALM, BOX_RIGHT, gripper_boxes, points_in_boxes
 from estimator.geometry import invert, make_transform, rot_z, transform_points
 from robot_app.kinematics import DOF, RobotModel
 from robot_app.trajectory import Trajectory
@@ -397,7 +397,7 @@ def _table_collision(q: NDArray[np.float64], model: RobotModel, name: str) -> Pl
 
 def _sweep_collision(points_base: NDArray[np.float64], T_base_tcp: NDArray[np.float64], model: RobotModel,
                      offset_m: float, open_width_m: float) -> PlanFailure | None:
-    """Scene points inside the fingers, palm or approach corridor (``estimator.analysis.gripper_boxes``,
+    """Scene points inside the fingers, palm or approach corridor (``estimator.boxes.gripper_boxes``,
     opened to ``open_width_m``, fingertips at the TCP) swept along the approach from the pre-grasp."""
     T_base_grasp = T_base_tcp @ invert(model.gripper.T_grasp_tcp)
     boxes = gripper_boxes(model.gripper, open_width_m, 0.0)[:, [BOX_LEFT, BOX_RIGHT, BOX_PALM, BOX_CORRIDOR]]

@@ -33,10 +33,10 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from estimator.cell import Box
 from estimator.geometry import invert, transform_points
 from estimator.grasp import GraspSet
 from estimator.html_report import ColorScale, Page, esc, format_seconds, image_tag, table
-from estimator.model.config import WorkspaceBox
 from estimator.pointcloud import cloud_from_depth, voxel_first_indices
 from robot_app.clutter import STAGE_OF_STATE, State
 from robot_app.runlog import read_events
@@ -324,7 +324,7 @@ def _facts_table(f: CycleFacts) -> str:
     return "<div class='facts'>" + table(rows) + stages + "</div>"
 
 
-def _decimated_base_cloud(frame, box: WorkspaceBox | None, rng: np.random.Generator) -> NDArray[np.float64]:
+def _decimated_base_cloud(frame, box: Box | None, rng: np.random.Generator) -> NDArray[np.float64]:
     """(P, 3) base-frame points [m] of one saved view, cropped to ``box``, voxel-filtered, at most
     ``VIEW_MAX_POINTS``."""
     T_base_cam = frame["T_base_camera"]
@@ -338,7 +338,7 @@ def _decimated_base_cloud(frame, box: WorkspaceBox | None, rng: np.random.Genera
     return points
 
 
-def _view_3d(ref, aux, grasps_ref: GraspSet, chosen: int | None, box: WorkspaceBox | None, cycle: int):
+def _view_3d(ref, aux, grasps_ref: GraspSet, chosen: int | None, box: Box | None, cycle: int):
     """plotly figure: both clouds and the grasps in the base frame, in millimetres."""
     import plotly.graph_objects as go
 
@@ -384,7 +384,7 @@ def _view_3d(ref, aux, grasps_ref: GraspSet, chosen: int | None, box: WorkspaceB
     return fig
 
 
-def _cycle_html(page: Page, run_dir: Path, f: CycleFacts, box: WorkspaceBox | None) -> None:
+def _cycle_html(page: Page, run_dir: Path, f: CycleFacts, box: Box | None) -> None:
     frames = run_dir / "frames"
     ref = _load_arrays(frames / f"cycle_{f.cycle:03d}_ref.npz")
     aux_path = frames / f"cycle_{f.cycle:03d}_aux.npz"
@@ -425,9 +425,9 @@ def _cycle_html(page: Page, run_dir: Path, f: CycleFacts, box: WorkspaceBox | No
              "candidates coloured by score; green: the chosen grasp.</p></section>")
 
 
-def _crop_box(events: list[dict]) -> WorkspaceBox | None:
+def _crop_box(events: list[dict]) -> Box | None:
     box = next((e.get("crop_box_base_m") for e in events if e["kind"] == "observation_poses"), None)
-    return None if box is None else WorkspaceBox(tuple(box[0]), tuple(box[1]))
+    return None if box is None else Box.of(box[0], box[1])
 
 
 def write_report(run_dir: Path) -> Path:

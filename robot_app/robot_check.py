@@ -165,12 +165,12 @@ def observation_configurations(cfg: AppConfig, model: RobotModel) -> tuple[NDArr
     Raises:
         ValueError: a pose is unreachable (the message names the config key to check).
     """
-    centre = np.asarray(cfg.workspace.center_base_m)
+    centre = np.asarray(model.cell.table_origin_base_m)
     up = np.asarray(cfg.observation.image_up_base)
     T_ref = look_at(centre + [0.0, 0.0, cfg.observation.ref_height_m], centre, up)
     ref = model.ik(T_ref, model.home_q, frame="camera")
     if not ref.success:
-        raise ValueError("the reference observation pose is unreachable: check workspace.center_base_m and "
+        raise ValueError("the reference observation pose is unreachable: check the cell's table_origin_base_m and "
                          "observation.ref_height_m")
     for offset in cfg.observation.aux_offsets_m:
         aux = model.ik(look_at(centre + np.asarray(offset), centre, up), ref.q, frame="camera")
@@ -383,7 +383,7 @@ def _check_motion(robot: DobotCR5Robot, model: RobotModel, cfg: AppConfig,
               "checked by the safety layer.  Clear the workspace and keep the e-stop at hand.")
     if not confirm(prompt):
         return CheckResult("motion", Status.FAIL, "not confirmed: the arm did not move")
-    guarded = GuardedRobot(robot, SafetyLayer(model, cfg.safety, cfg.workspace))
+    guarded = GuardedRobot(robot, SafetyLayer(model, cfg.safety))
     rows = []
     for name, q_goal in goals:
         q_from = robot.joint_positions()
@@ -391,7 +391,7 @@ def _check_motion(robot: DobotCR5Robot, model: RobotModel, cfg: AppConfig,
             rows.append({"to": name, "duration_s": 0.0, "final_error_rad": 0.0})
             continue
         try:
-            traj = plan_joint_move(q_from, q_goal, model, cfg.controller_period_s)
+            traj = plan_joint_move(q_from, q_goal, model)
             t0 = time.monotonic()
             guarded.execute(traj)
         except (SafetyViolation, BackendError, ValueError) as exc:

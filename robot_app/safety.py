@@ -6,8 +6,8 @@ sample by sample, and refuses it with a ``SafetyViolation`` naming the first pro
 * joint positions inside the limits, velocities and accelerations (stored samples *and* the
   finite differences of the positions, via ``robot_app.planning.check_limits``) inside the robot's
   limits scaled by ``limit_margin``;
-* the TCP inside a box around the workspace (``tcp_box_margin_m`` in x/y, up to
-  ``tcp_box_height_m``) and above the table plane plus ``table_clearance_m``;
+* the TCP inside a box around the cell's workspace (``tcp_box_margin_m`` in x/y, up to
+  ``tcp_box_height_m``) and above the table plane plus the cell's ``tcp_clearance_m``;
 * the trajectory starting at the measured joint positions;
 * a controller speed factor not above ``speed_factor_cap_percent``.
 """
@@ -17,7 +17,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from robot_app.app_config import SafetyConfig, WorkspaceConfig
+from estimator.cell import Box
+from robot_app.app_config import SafetyConfig
 from robot_app.backends.base import Robot, RobotState
 from robot_app.kinematics import RobotModel
 from robot_app.planning import LIMIT_TOLERANCE, GraspPlan, check_limits
@@ -39,13 +40,15 @@ def check_speed_factor(percent: int, config: SafetyConfig) -> None:
 class SafetyLayer:
     """Checks trajectories against joint, Cartesian and speed limits (see module docstring)."""
 
-    def __init__(self, model: RobotModel, config: SafetyConfig, workspace: WorkspaceConfig) -> None:
+    def __init__(self, model: RobotModel, config: SafetyConfig) -> None:
         self.model = model
         self.config = config
-        lo, hi = workspace.box(margin_m=config.tcp_box_margin_m)
-        lo[2] = workspace.table_z_m + config.table_clearance_m
-        hi[2] = workspace.table_z_m + config.tcp_box_height_m
-        self.tcp_lo, self.tcp_hi = lo, hi
+        cell = model.cell
+        area = cell.workspace_base(xy_margin_m=config.tcp_box_margin_m)
+        z = cell.table_z_base_m
+        # TCP box in the base frame: the grown workspace area, from the clearance to the height cap
+        self.tcp_box = Box.of([*area.min_m[:2], z + cell.tcp_clearance_m],
+                              [*area.max_m[:2], z + config.tcp_box_height_m])
 
     def violations(self, traj: Trajectory, q_now: NDArray | None = None) -> list[str]:
         """Every limit ``traj`` breaks (empty = safe).  ``q_now``: measured joints, if known."""
@@ -65,11 +68,12 @@ class SafetyLayer:
             problems.append(f"joint acceleration {report.acceleration:.3f} x limit "
                             f"(allowed {self.config.limit_margin})")
         p_tcp = self.model.fk_batch(traj.q, ["tcp"])[:, 0, :3, 3]
-        outside = np.any((p_tcp < self.tcp_lo) | (p_tcp > self.tcp_hi), axis=1)
+        outside = ~self.tcp_box.contains(p_tcp)
         if np.any(outside):
             i = int(np.argmax(outside))
+            lo, hi = np.round(self.tcp_box.lo, 3).tolist(), np.round(self.tcp_box.hi, 3).tolist()
             problems.append(f"TCP leaves the safety box at sample {i}: {np.round(p_tcp[i], 4).tolist()} m "
-                            f"not in [{np.round(self.tcp_lo, 3).tolist()}, {np.round(self.tcp_hi, 3).tolist()}]")
+                            f"not in [{lo}, {hi}]")
         return problems
 
     def violations_of_plan(self, plan: GraspPlan) -> list[str]:

@@ -14,6 +14,7 @@ from collections import Counter
 import numpy as np
 from numpy.typing import NDArray
 
+from estimator.cell import CellConfig
 from estimator.geometry import make_transform
 from estimator.grasp import GraspSet
 from estimator.gripper import GripperConfig
@@ -40,14 +41,15 @@ def execution_pose(grasps_base: GraspSet, i: int) -> NDArray[np.float64]:
     return make_transform(R, grasps_base.translation[i] + grasps_base.depth[i] * R[:, 0])
 
 
-def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppConfig,
+def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppConfig, cell: CellConfig,
                       failed_base: NDArray | None = None) -> tuple[list[tuple[int, NDArray[np.float64]]], Counter]:
     """Candidates that pass the cheap filters, best score first.
 
     Args:
         grasps_base: the estimator's grasps moved into the base frame.
         gripper: the gripper model (opening).
-        cfg: the app config (selection and workspace sections).
+        cfg: the app config (selection section).
+        cell: the work cell (workspace box).
         failed_base: (F, 3) execution positions (``execution_pose``) of grasps that failed earlier in
             the run; candidates within
             ``selection.failed_grasp_radius_m`` of one go after all others, so a failure is not
@@ -56,9 +58,9 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
     Returns:
         ([(index into grasps_base, T_base_grasp for planning)], Counter of rejections by reason).
     """
-    sel, ws = cfg.selection, cfg.workspace
+    sel = cfg.selection
     rejected: Counter = Counter()
-    lo, hi = ws.box(margin_m=sel.workspace_margin_m)
+    inside = cell.workspace_base(xy_margin_m=sel.workspace_margin_m).contains(grasps_base.translation)
     cos_tilt = np.cos(np.deg2rad(sel.max_tilt_deg))
     out = []
     for i in np.argsort(-grasps_base.score, kind="stable"):
@@ -66,7 +68,7 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
             rejected[CandidateRejection.LOW_SCORE] += 1
         elif grasps_base.width[i] > gripper.max_width_m - sel.width_margin_m:
             rejected[CandidateRejection.TOO_WIDE] += 1
-        elif not np.all((grasps_base.translation[i] >= lo) & (grasps_base.translation[i] <= hi)):
+        elif not inside[i]:
             rejected[CandidateRejection.OUTSIDE_WORKSPACE] += 1
         elif -grasps_base.rotation[i][2, 0] < cos_tilt:  # approach . (0, 0, -1)
             rejected[CandidateRejection.TILT] += 1

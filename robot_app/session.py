@@ -14,7 +14,7 @@ from pathlib import Path
 
 from robot_app.app_config import AppConfig
 from robot_app.backends.factory import Devices, make_devices
-from robot_app.clutter import ClutterRemoval, GraspEstimator, RunSummary
+from robot_app.clutter import ClutterRemoval, GraspPredictor, RunSummary
 from robot_app.estimators import make_estimator
 from robot_app.kinematics import RobotModel
 from robot_app.report import write_report
@@ -66,7 +66,7 @@ class Session:
 
 
 def open_session(cfg: AppConfig, *, run_dir: Path | None = None, seed: int | None = None,
-                 on_cycle: Callable[[dict], None] | None = None, estimator: GraspEstimator | None = None,
+                 on_cycle: Callable[[dict], None] | None = None, estimator: GraspPredictor | None = None,
                  devices: Devices | None = None) -> Session:
     """Build and connect everything for ``cfg``; on any failure, release what was opened.
 
@@ -81,7 +81,7 @@ def open_session(cfg: AppConfig, *, run_dir: Path | None = None, seed: int | Non
         devices = devices or make_devices(cfg, model, seed=seed)
         for device in (devices.robot, devices.camera, devices.gripper):
             stack.enter_context(device)
-        safety = SafetyLayer(model, cfg.safety, cfg.workspace)
+        safety = SafetyLayer(model, cfg.safety)
         robot = GuardedRobot(devices.robot, safety)
         app = ClutterRemoval(cfg, model, robot, devices.camera, devices.gripper, estimator, runlog,
                              count_objects=devices.count_objects, on_cycle=on_cycle)

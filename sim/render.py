@@ -23,6 +23,7 @@ import open3d as o3d
 from numpy.typing import ArrayLike, NDArray
 
 from estimator.geometry import PinholeCamera, invert, look_at
+from estimator.pointcloud import depth_image_points
 
 __all__ = [
     "BACKGROUND_ID",
@@ -60,7 +61,7 @@ def depth_to_points(depth_m: NDArray[np.floating], camera: PinholeCamera) -> NDA
     """Back-project a depth image (H, W) [m] to camera-frame points (H, W, 3); 0 depth -> (0, 0, 0)."""
     if depth_m.shape != (camera.height, camera.width):
         raise ValueError(f"depth image is {depth_m.shape}, camera is {camera.height}x{camera.width}")
-    return (camera.ray_directions() * depth_m[..., None]).astype(np.float32)
+    return depth_image_points(depth_m, camera.K).astype(np.float32)
 
 
 @dataclass(frozen=True, eq=False)

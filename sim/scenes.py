@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -37,6 +37,7 @@ import trimesh
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from estimator.cell import default_cell
 from estimator.config import check, load_config
 from estimator.geometry import rot_z
 from sim.objects import ObjectLibrary, ObjectModel, ObjectSplit, load_object_split
@@ -57,7 +58,8 @@ class SceneConfig:
         num_objects: objects per scene; null = Poisson(poisson_lambda) + 1.
         poisson_lambda: mean of the Poisson part of the training count.
         object_split: which split the objects come from: ``"seen"``, ``"novel"`` or ``"all"``.
-        workspace_size_m: workspace extent (x, y) on the table [m].
+        workspace_size_m: workspace extent (x, y) on the table [m]; by default the lab cell's
+            (``configs/cell/cr5_table.yaml``), so training scenes cover the area the robot clears.
         workspace_center_m: workspace centre (x, y) in the table frame [m].
         clearance_m: packed: minimum gap between objects [m].
         pile_spread: pile: drop points are drawn in this central fraction of the workspace.
@@ -71,7 +73,7 @@ class SceneConfig:
     num_objects: int | None = 5
     poisson_lambda: float = 4.0
     object_split: Literal["seen", "novel", "all"] = "seen"
-    workspace_size_m: tuple[float, float] = (0.3, 0.3)
+    workspace_size_m: tuple[float, float] = field(default_factory=lambda: default_cell().workspace_size_m)
     workspace_center_m: tuple[float, float] = (0.0, 0.0)
     clearance_m: float = 0.005
     pile_spread: float = 0.6

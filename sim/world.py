@@ -21,9 +21,8 @@ import open3d as o3d
 import trimesh
 from numpy.typing import ArrayLike, NDArray
 
-from estimator.analysis import AnalysisConfig, AnalysisScene, GraspAnalysis, analyze
+from estimator.analysis import AnalysisScene
 from estimator.config import check
-from estimator.gripper import GripperConfig
 from sim.noise import DepthNoiseConfig, apply_depth_noise
 from sim.objects import ObjectLibrary, ObjectModel
 from sim.render import TABLE_ID, PinholeCamera, Render, cast_camera, check_pose
@@ -217,18 +216,6 @@ class World:
                 table_z_m=0.0 if include_table else None,
             )
         return self._analysis[include_table]
-
-    def analyze(
-        self,
-        R: ArrayLike,
-        t: ArrayLike,
-        width: ArrayLike,
-        depth: ArrayLike,
-        gripper: GripperConfig,
-        config: AnalysisConfig | None = None,
-    ) -> GraspAnalysis:
-        """Analyse grasps (table frame) against all objects and the table; see :func:`estimator.analysis.analyze`."""
-        return analyze(self.analysis_scene(), R, t, width, depth, gripper, config)
 
     def occupied(self, points: ArrayLike) -> NDArray[np.bool_]:
         """(N,) True where table-frame points (N, 3) lie inside an object or the table."""

@@ -5,6 +5,8 @@ higher one inside a function still closes a cycle, only a hidden one.
 """
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -42,3 +44,13 @@ def test_no_layer_imports_a_higher_one(layer):
     wrong = [f"{p.relative_to(REPO)} imports {sorted(imported_packages(p) & higher)}"
              for p in modules if imported_packages(p) & higher]
     assert not wrong, f"{layer} may import only {list(LAYERS[:LAYERS.index(layer)])}:\n" + "\n".join(wrong)
+
+
+def test_planning_and_the_app_config_import_no_mesh_library():
+    # Planning runs in every cycle and at start-up; trimesh and open3d cost ~1 s of import and are
+    # only needed by the grasp analysis and the simulator.
+    code = ("import sys, robot_app.planning, robot_app.app_config; "
+            "print(sorted(m for m in ('trimesh', 'open3d') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

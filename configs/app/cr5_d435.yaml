@@ -8,7 +8,6 @@ robot:
     host: 192.168.5.1
     protocol: v4
     execution: servoj
-    speed_factor_percent: 30
 camera:
   type: realsense
   config_file: ../camera/d435.yaml
@@ -18,9 +17,6 @@ gripper:
     slave_id: 1
 estimator:
   type: model_free
-workspace:
-  center_base_m: [0.45, 0.0, 0.0]
-  size_m: [0.3, 0.3]
 observation:
   ref_height_m: 0.6
 safety:
@@ -28,5 +24,4 @@ safety:
 stop:
   max_attempts: 20
   max_consecutive_failures: 2
-speed_factor_percent: 30
 drop_q_rad: [-1.2, 0.1, -1.8, -1.0, 1.5708, 0.0]

@@ -15,9 +15,6 @@ mock:
   mount_error_m: 0.002
   mount_error_deg: 0.5
   friction_mu: 0.5
-workspace:
-  center_base_m: [0.45, 0.0, 0.0]
-  size_m: [0.3, 0.3]
 observation:
   ref_height_m: 0.6
 stop:

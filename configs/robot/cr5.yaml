@@ -17,6 +17,5 @@ camera_mount:
 hand_eye_file: ../calibration/hand_eye.yaml
 # Camera ~0.5 m above the table looking down at the workspace centre (x 0.45 m).
 home_q_rad: [0.38, 0.265, -1.622, -0.214, 1.571, 0.38]
-table_z_m: 0.0
-table_clearance_m: 0.005
-controller_period_s: 0.008
+# The table, workspace, clearances, controller period and speed factor: stated once, here.
+cell: ../cell/cr5_table.yaml

@@ -2,7 +2,6 @@
 layout: pile
 num_objects: 5
 object_split: novel
-workspace_size_m: [0.3, 0.3]
 workspace_center_m: [0.0, 0.0]
 pile_spread: 0.6
 pile_candidates: 6

@@ -3,5 +3,4 @@ layout: pile
 num_objects: null
 poisson_lambda: 4.0
 object_split: seen
-workspace_size_m: [0.3, 0.3]
 workspace_center_m: [0.0, 0.0]

@@ -24,7 +24,6 @@ from estimator.data.reader import (
     WorkspaceConfig,
     depth_to_cloud,
     graspnet_workspace_mask,
-    sample_indices,
 )
 
 __all__ = [
@@ -52,7 +51,6 @@ __all__ = [
     "make_pair",
     "point_graspness",
     "relative_pose",
-    "sample_indices",
     "scene_graspness",
     "split_scenes",
 ]

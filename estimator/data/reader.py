@@ -33,6 +33,8 @@ from estimator.data.graspness import GRASPNESS_MU_MAX, best_views
 from estimator.data.layout import GraspNetLayout, load_splits
 from estimator.geometry import generate_views, transform_points, viewpoint_to_rotation
 from estimator.grasp import GraspSet
+from estimator.cell import Box
+from estimator.pointcloud import depth_image_points, sample_indices
 
 __all__ = [
     "DatasetFileError",
@@ -47,7 +49,6 @@ __all__ = [
     "box_workspace_mask",
     "depth_to_cloud",
     "graspnet_workspace_mask",
-    "sample_indices",
 ]
 
 T = TypeVar("T")
@@ -194,7 +195,7 @@ class ObjectGraspLabel:
 
 @dataclass(frozen=True)
 class ObjectGrasps:
-    """Grasp labels of one object in a sample: the fields of ``estimator.model.losses.ObjectGrasps``
+    """Grasp labels of one object in a sample: the fields of ``estimator.model.losses.GraspTargets``
     (GSNet's per-object label lists), so the training code passes them straight on.
 
     Attributes:
@@ -260,19 +261,10 @@ class FrameSample:
 
 # --- geometry helpers --------------------------------------------------------------------
 def depth_to_cloud(depth: NDArray, K: NDArray, factor_depth: float) -> NDArray[np.float64]:
-    """Organized cloud (H, W, 3) [m]: z = depth / factor, x = (u - cx) z / fx, y = (v - cy) z / fy."""
-    depth = np.asarray(depth)
-    if depth.ndim != 2:
-        raise ValueError(f"depth must be (H, W), got shape {depth.shape}")
+    """Organized cloud (H, W, 3) [m] of a GraspNet depth PNG (units of 1 / ``factor_depth`` m)."""
     if factor_depth <= 0:
         raise ValueError(f"factor_depth must be > 0, got {factor_depth}")
-    K = np.asarray(K, dtype=np.float64)
-    h, w = depth.shape
-    u, v = np.meshgrid(np.arange(w), np.arange(h))
-    z = depth / float(factor_depth)
-    x = (u - K[0, 2]) * z / K[0, 0]
-    y = (v - K[1, 2]) * z / K[1, 1]
-    return np.stack([x, y, z], axis=-1)
+    return depth_image_points(np.asarray(depth) / float(factor_depth), K)
 
 
 def graspnet_workspace_mask(
@@ -300,20 +292,7 @@ def box_workspace_mask(
     cloud: NDArray, T_box_camera: NDArray, box_min_m: tuple[float, ...], box_max_m: tuple[float, ...]
 ) -> NDArray[np.bool_]:
     """Points of an organized cloud (H, W, 3) inside an axis-aligned box given in frame ``box``."""
-    h, w, _ = cloud.shape
-    pts = transform_points(T_box_camera, cloud.reshape(-1, 3))
-    inside = np.all((pts > np.asarray(box_min_m)) & (pts < np.asarray(box_max_m)), axis=1)
-    return inside.reshape(h, w)
-
-
-def sample_indices(n: int, num_points: int, rng: np.random.Generator) -> NDArray[np.int64]:
-    """GSNet's sampling: ``num_points`` distinct indices of ``range(n)``, or all of them plus
-    random repeats when ``n < num_points``.  ``n == 0`` raises ValueError."""
-    if n <= 0:
-        raise ValueError("cannot sample points from an empty cloud (the mask selects nothing)")
-    if n >= num_points:
-        return rng.choice(n, num_points, replace=False).astype(np.int64)
-    return np.concatenate([np.arange(n), rng.choice(n, num_points - n, replace=True)]).astype(np.int64)
+    return Box.of(box_min_m, box_max_m).contains(cloud.reshape(-1, 3), T_box_camera).reshape(cloud.shape[:2])
 
 
 # --- file reading ------------------------------------------------------------------------

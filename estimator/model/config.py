@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from estimator.cell import Box
 from estimator.config import check, load_config
 
 __all__ = [
@@ -41,7 +42,6 @@ __all__ = [
     "NmsConfig",
     "SeedConfig",
     "TrainConfig",
-    "WorkspaceBox",
     "load_estimator_config",
 ]
 
@@ -266,18 +266,6 @@ class LossConfig:
 
 
 @dataclass(frozen=True)
-class WorkspaceBox:
-    """Axis-aligned box [m] in the frame it is given in (the reference camera frame in configs)."""
-
-    min_m: tuple[float, float, float]
-    max_m: tuple[float, float, float]
-
-    def __post_init__(self) -> None:
-        check(all(lo < hi for lo, hi in zip(self.min_m, self.max_m)), "max_m",
-              f"must exceed min_m on every axis, got min {list(self.min_m)} max {list(self.max_m)}")
-
-
-@dataclass(frozen=True)
 class CollisionConfig:
     """Model-free collision filtering of predicted grasps against the scene points of both views,
     as graspnet-baseline's ModelFreeCollisionDetector (finger/palm/approach-corridor boxes).
@@ -339,7 +327,7 @@ class InferenceConfig:
     """
 
     num_points: int = 15000
-    workspace: WorkspaceBox | None = None
+    workspace: Box | None = None
     seed: int = 0
     width_scale: float = 1.2
     grasp_height_m: float = 0.02

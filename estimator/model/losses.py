@@ -2,7 +2,7 @@
 
 Label flow (GSNet ``process_grasp_labels`` + ``match_grasp_view_and_label``):
 
-1. The data pipeline gives, per scene, the objects' grasp labels as :class:`ObjectGrasps`
+1. The data pipeline gives, per scene, the objects' grasp labels as :class:`GraspTargets`
    (grasp points in the object frame, mu per (point, view, angle, depth), widths, the pose
    ``T_ref_object``) and per-point labels (objectness, graspness) of the clouds it feeds.
 2. The trainer runs the network's seed stage, calls :func:`assign_seed_labels` once the
@@ -39,7 +39,7 @@ from estimator.model.network import NetworkOutput
 __all__ = [
     "GraspLabels",
     "LossTerms",
-    "ObjectGrasps",
+    "GraspTargets",
     "SeedLabels",
     "ViewPairs",
     "assign_seed_labels",
@@ -50,7 +50,7 @@ __all__ = [
 
 
 @dataclass
-class ObjectGrasps:
+class GraspTargets:
     """One object's grasp labels in a scene (numpy arrays or tensors).
 
     Attributes:
@@ -71,16 +71,16 @@ class ObjectGrasps:
     def __post_init__(self) -> None:
         n = np.shape(self.points)[0] if np.ndim(self.points) == 2 else -1
         if n < 0 or np.shape(self.points)[1] != 3:
-            raise ValueError(f"ObjectGrasps.points must be (Np, 3), got {np.shape(self.points)}")
+            raise ValueError(f"GraspTargets.points must be (Np, 3), got {np.shape(self.points)}")
         grid = np.shape(self.scores)
         if len(grid) != 4 or grid[0] != n:
-            raise ValueError(f"ObjectGrasps.scores must be (Np={n}, V, A, D), got {grid}")
+            raise ValueError(f"GraspTargets.scores must be (Np={n}, V, A, D), got {grid}")
         if np.shape(self.widths) != grid:
-            raise ValueError(f"ObjectGrasps.widths must match scores {grid}, got {np.shape(self.widths)}")
+            raise ValueError(f"GraspTargets.widths must match scores {grid}, got {np.shape(self.widths)}")
         if self.collision is not None and np.shape(self.collision) != grid:
-            raise ValueError(f"ObjectGrasps.collision must match scores {grid}, got {np.shape(self.collision)}")
+            raise ValueError(f"GraspTargets.collision must match scores {grid}, got {np.shape(self.collision)}")
         if np.shape(self.pose) not in ((4, 4), (3, 4)):
-            raise ValueError(f"ObjectGrasps.pose must be (4, 4) or (3, 4), got {np.shape(self.pose)}")
+            raise ValueError(f"GraspTargets.pose must be (4, 4) or (3, 4), got {np.shape(self.pose)}")
 
 
 @dataclass
@@ -169,7 +169,7 @@ def _tensor(x: ArrayLike, device: torch.device, dtype: torch.dtype = torch.float
 def assign_seed_labels(
     seed_xyz: torch.Tensor,
     view_index: torch.Tensor,
-    grasps: Sequence[Sequence[ObjectGrasps]],
+    grasps: Sequence[Sequence[GraspTargets]],
     grid: GraspGridConfig,
     view_mu_threshold: float = 0.6,
 ) -> SeedLabels:

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from estimator.data.pairs import PairConfig, ViewPolicy, make_pair
 from estimator.data.reader import GraspNetReader, SampleConfig
 from estimator.model.config import EstimatorConfig
-from estimator.model.losses import ObjectGrasps, ViewPairs
+from estimator.model.losses import GraspTargets, ViewPairs
 
 __all__ = ["PairBatch", "PairDataset", "TrainItem", "augmentation", "collate_pairs", "pair_config"]
 
@@ -72,7 +72,7 @@ class TrainItem:
     aux_objectness: NDArray[np.bool_] | None
     ref_graspness: NDArray[np.float32]
     aux_graspness: NDArray[np.float32] | None
-    grasps: tuple[ObjectGrasps, ...]
+    grasps: tuple[GraspTargets, ...]
     matches: NDArray[np.int64]
     non_matches: NDArray[np.int64]
     non_match_angle_rad: NDArray[np.float32]
@@ -141,7 +141,7 @@ class PairDataset(torch.utils.data.Dataset):
             angles = np.zeros(0, dtype=np.float32)
         A = np.eye(4)
         A[:3, :3] = augmentation(rng, train.mirror, train.rotation_deg)
-        grasps = tuple(ObjectGrasps(points=g.points, scores=g.scores, widths=g.widths, pose=A @ g.pose,
+        grasps = tuple(GraspTargets(points=g.points, scores=g.scores, widths=g.widths, pose=A @ g.pose,
                                     collision=g.collision) for g in ref.grasps)
         return TrainItem(
             ref=(ref.points @ A[:3, :3].T).astype(np.float32),
@@ -172,7 +172,7 @@ class PairBatch:
     T_ref_aux: torch.Tensor
     objectness: torch.Tensor
     graspness: torch.Tensor
-    grasps: list[tuple[ObjectGrasps, ...]]
+    grasps: list[tuple[GraspTargets, ...]]
     pairs: ViewPairs | None
     frames: list[tuple[int, int, int]]
 

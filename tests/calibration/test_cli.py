@@ -170,8 +170,10 @@ def test_app_and_calibration_must_share_the_robot_config(tmp_path, capsys):
     other.mkdir()
     for name in ("cr5.yaml", "cr5.urdf"):
         (other / name).write_text((REPO / "configs" / "robot" / name).read_text())
-    (other / "cr5.yaml").write_text((other / "cr5.yaml").read_text().replace("../gripper/", str(REPO / "configs" /
-                                                                                            "gripper") + "/"))
+    text = (other / "cr5.yaml").read_text()
+    for folder in ("gripper", "cell"):
+        text = text.replace(f"../{folder}/", str(REPO / "configs" / folder) + "/")
+    (other / "cr5.yaml").write_text(text)
     config = _config(tmp_path, robot_config=str(other / "cr5.yaml"))
     assert main(["run", "--config", str(config), "--capture-dir", str(tmp_path / "c")]) == 2
     assert "must be the same file" in capsys.readouterr().err

@@ -47,7 +47,7 @@ class _Rig:
         placement = mock_app_config(ROBOT, BOARD, mock, folder)
         app = placement.app_config
         self.devices = make_devices(app, model)
-        self.safety = SafetyLayer(model, app.safety, app.workspace)
+        self.safety = SafetyLayer(model, app.safety)
         self.robot = GuardedRobot(self.devices.robot, self.safety)
         world = self.devices.mock_world
         self.T_flange_camera_true = world.T_flange_camera_true

@@ -10,22 +10,16 @@ import numpy as np
 import pytest
 import trimesh
 
-from estimator import analysis
+from estimator import boxes as boxes_module
 from estimator.analysis import (
-    BOX_INNER,
-    BOX_LEFT,
-    BOX_PALM,
-    BOX_RIGHT,
     AnalysisConfig,
     AnalysisScene,
     analyze,
-    any_point_in_boxes,
     graspnet_collision,
-    gripper_boxes,
     min_friction,
-    points_in_boxes,
     table_grid_points,
 )
+from estimator.boxes import BOX_INNER, BOX_LEFT, BOX_PALM, BOX_RIGHT, any_point_in_boxes, gripper_boxes, points_in_boxes
 from estimator.gripper import load_gripper
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "gripper"
@@ -178,7 +172,7 @@ def test_points_in_boxes_matches_brute_force(monkeypatch):
     R *= np.sign(np.linalg.det(R))[:, None, None]
     t = rng.uniform(-0.05, 0.05, (n, 3))
     boxes = gripper_boxes(AG95, rng.uniform(0.02, 0.09, n), rng.uniform(0.0, 0.04, n))
-    monkeypatch.setattr(analysis, "_MAX_CENTRES", 500)  # force many chunks
+    monkeypatch.setattr(boxes_module, "_MAX_CENTRES", 500)  # force many chunks
     counts = points_in_boxes(points, R, t, boxes)
     local = np.einsum("nji,nmj->nmi", R, points[None] - t[:, None])  # R^T (p - t)
     lo, hi = boxes[:, :, 0], boxes[:, :, 1]

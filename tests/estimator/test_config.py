@@ -93,6 +93,7 @@ def _loaders():
     A new folder or file kind must be registered here, so no config file escapes this test.
     """
     from calibration.cli import load_calibration_config
+    from estimator.cell import load_cell
     from estimator.gripper import load_gripper
     from estimator.model.config import load_estimator_config
     from robot_app.app_config import load_app_config
@@ -101,6 +102,7 @@ def _loaders():
     from sim.datagen import load_preset
     from sim.noise import load_noise_config
     from sim.objects import load_object_split
+    from sim.physics.config import load_physics_config
     from sim.scenes import load_scene_config
 
     return {
@@ -108,12 +110,14 @@ def _loaders():
         ("calibration", "hand_eye*.yaml"): read_T_flange_camera,
         ("calibration", "*.yaml"): load_calibration_config,
         ("camera", "*.yaml"): lambda p: load_config(p, RealSenseConfig),
+        ("cell", "*.yaml"): load_cell,
         ("data", "*.yaml"): load_preset,
         ("estimator", "*.yaml"): load_estimator_config,
         ("gripper", "*.yaml"): load_gripper,
         ("robot", "*.yaml"): RobotModel.from_config,
         ("world", "objects.yaml"): load_object_split,
         ("world", "noise_*.yaml"): load_noise_config,
+        ("world", "physics.yaml"): load_physics_config,
         ("world", "scene_*.yaml"): load_scene_config,
     }
 

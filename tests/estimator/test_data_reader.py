@@ -19,9 +19,9 @@ from estimator.data.reader import (
     WorkspaceConfig,
     depth_to_cloud,
     graspnet_workspace_mask,
-    sample_indices,
 )
 from estimator.geometry import invert, transform_points
+from estimator.pointcloud import sample_indices
 from tests.estimator.mini_data import mini_root
 
 # The real GraspNet-1Billion layout as graspnetAPI documents it (graspnet.md 5.1), written out

@@ -12,6 +12,7 @@ import pytest
 import torch
 
 import estimator
+from estimator.cell import Box
 from estimator.geometry import make_transform, rot_x, viewpoint_to_rotation
 from estimator.grasp import GraspSet
 from estimator.inference import (
@@ -21,7 +22,7 @@ from estimator.inference import (
     sample_points,
     voxel_downsample,
 )
-from estimator.model.config import CollisionConfig, WorkspaceBox, load_estimator_config
+from estimator.model.config import CollisionConfig, load_estimator_config
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "configs/estimator/tiny.yaml"
@@ -56,7 +57,7 @@ def test_cloud_from_depth_back_projects_and_crops():
     cloud = cloud_from_depth(depth, K)
     np.testing.assert_allclose(cloud, [[(3 - 3.5) * 0.5 / 600, (2 - 2.5) * 0.5 / 600, 0.5],
                                        [(6 - 3.5) * 1.2 / 600, (4 - 2.5) * 1.2 / 600, 1.2]])
-    box = WorkspaceBox(min_m=(-1.0, -1.0, 0.0), max_m=(1.0, 1.0, 1.0))
+    box = Box(min_m=(-1.0, -1.0, 0.0), max_m=(1.0, 1.0, 1.0))
     np.testing.assert_allclose(cloud_from_depth(depth, K, box), cloud[:1])
     # the same box given in a frame 0.5 m further along z keeps the far point instead
     T_box_camera = make_transform(t=[0.0, 0.0, -0.5])
@@ -146,7 +147,7 @@ def test_postprocessing_switches(est):
 def test_empty_inputs_give_no_grasps(est):
     ref, aux, T = _scene(np.random.default_rng(3))
     assert len(est.predict(np.zeros((0, 3)))) == 0
-    far = WorkspaceBox(min_m=(5.0, 5.0, 5.0), max_m=(6.0, 6.0, 6.0))
+    far = Box(min_m=(5.0, 5.0, 5.0), max_m=(6.0, 6.0, 6.0))
     assert len(est.with_inference(workspace=far).predict(ref, aux, T)) == 0
     assert len(est.predict(np.full((10, 3), np.nan))) == 0
     blind = GraspEstimator.from_config(est.config, seed=0)

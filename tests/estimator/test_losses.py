@@ -13,7 +13,7 @@ from estimator.geometry import generate_views, make_transform, rot_z, viewpoint_
 from estimator.model.config import GraspGridConfig, LossConfig
 from estimator.model.losses import (
     GraspLabels,
-    ObjectGrasps,
+    GraspTargets,
     SeedLabels,
     ViewPairs,
     assign_seed_labels,
@@ -72,7 +72,7 @@ def _object(points, mu_per_point, widths=0.05, pose=None, collision=None):
     for i, (view, cells) in enumerate(mu_per_point):
         for (a, d), mu in cells.items():
             scores[i, view, a, d] = mu
-    return ObjectGrasps(points=np.asarray(points, dtype=np.float64), scores=scores,
+    return GraspTargets(points=np.asarray(points, dtype=np.float64), scores=scores,
                         widths=np.broadcast_to(widths, scores.shape).copy(),
                         pose=np.eye(4) if pose is None else pose, collision=collision)
 
@@ -131,10 +131,10 @@ def test_seed_labels_without_objects_are_zero():
 
 def test_object_grasps_validate_shapes():
     with pytest.raises(ValueError, match="widths"):
-        ObjectGrasps(points=np.zeros((2, 3)), scores=np.zeros((2, 3, 2, 2)), widths=np.zeros((2, 3, 2)),
+        GraspTargets(points=np.zeros((2, 3)), scores=np.zeros((2, 3, 2, 2)), widths=np.zeros((2, 3, 2)),
                      pose=np.eye(4))
     with pytest.raises(ValueError, match="pose"):
-        ObjectGrasps(points=np.zeros((2, 3)), scores=np.zeros((2, 3, 2, 2)), widths=np.zeros((2, 3, 2, 2)),
+        GraspTargets(points=np.zeros((2, 3)), scores=np.zeros((2, 3, 2, 2)), widths=np.zeros((2, 3, 2, 2)),
                      pose=np.eye(3))
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from estimator.analysis import analyze
 from estimator.geometry import PinholeCamera, invert, look_at, make_transform, transform_points
 from estimator.gripper import load_gripper
 from estimator.model_free import ModelFreeConfig, ModelFreeEstimator
@@ -39,7 +40,7 @@ def test_best_grasps_hold_in_the_true_world(scene):
     assert np.all(np.diff(grasps.score) <= 0)
     assert np.all(grasps.width <= GRIPPER.max_width_m)
     top = grasps[np.arange(5)].transformed(T_ref)  # into the table frame
-    result = world.analyze(top.rotation, top.translation, top.width, top.depth, GRIPPER)
+    result = analyze(world.analysis_scene(), top.rotation, top.translation, top.width, top.depth, GRIPPER)
     assert np.all(result.object_id >= 0)  # every one takes an object
     good = ~result.collision & (result.mu > 0) & (result.mu <= 0.5)
     assert good.sum() >= 4, (result.collision, result.mu)

@@ -19,7 +19,7 @@ from estimator.model.grouping import CloudCrop, cylinder_group
 from estimator.model.heads import ApproachHead, GraspableHead, GraspHead
 from estimator.model.losses import (
     GraspLabels,
-    ObjectGrasps,
+    GraspTargets,
     SeedLabels,
     ViewPairs,
     assign_seed_labels,
@@ -311,7 +311,7 @@ def _grasps(rng, ref, num_objects=2, P=40, V=300):
     objects = []
     for i in range(num_objects):
         pose = make_transform(rot_z(0.7 * i), ref[rng.integers(len(ref))])
-        objects.append(ObjectGrasps(
+        objects.append(GraspTargets(
             points=rng.uniform(-0.03, 0.03, (P, 3)),
             scores=rng.choice([-1.0, 0.0, 0.1, 0.3, 0.6, 0.9], size=(P, V, 12, 4)),
             widths=rng.uniform(0.0, 0.12, (P, V, 12, 4)),

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from estimator.analysis import analyze
 from estimator.config import ConfigError
 from estimator.gripper import load_gripper
 from sim import (
@@ -186,10 +187,10 @@ def test_world_analysis_matches_its_objects(library):
     world.add_object(BOX, resting(0.08))  # box 0.04 (x) x 0.06 (y) x 0.08 (z)
     R = np.array([[[0, 1, 0], [0, 0, -1], [-1, 0, 0]]], dtype=float)  # approach -z, close along x
     gripper = load_gripper(Path(__file__).resolve().parents[2] / "configs" / "gripper" / "graspnet_eval.yaml")
-    a = world.analyze(R, [[0.0, 0.0, 0.08]], 0.08, 0.02, gripper)
+    a = analyze(world.analysis_scene(), R, [[0.0, 0.0, 0.08]], 0.08, 0.02, gripper)
     assert a.object_id.tolist() == [BOX] and a.mu.tolist() == [0.1] and not a.collision[0]
     world.move_object(BOX, resting(0.08, x=0.3))  # the cached analysis scene must follow
-    assert world.analyze(R, [[0.0, 0.0, 0.08]], 0.08, 0.02, gripper).empty.tolist() == [True]
+    assert analyze(world.analysis_scene(), R, [[0.0, 0.0, 0.08]], 0.08, 0.02, gripper).empty.tolist() == [True]
     assert world.occupied([[0.3, 0.0, 0.04], [0.0, 0.0, 0.04], [0.0, 0.0, -0.01]]).tolist() == [True, False, True]
 
 

@@ -6,6 +6,7 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from estimator.geometry import make_transform, viewpoint_to_rotation
 from estimator.grasp import GraspSet
@@ -14,8 +15,23 @@ from sim.scenes import Scene
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "configs" / "app" / "mock_demo.yaml"
+ROBOT = REPO / "configs" / "robot" / "cr5.yaml"
+CELL = REPO / "configs" / "cell" / "cr5_table.yaml"
 CUBE_ID = 102  # cube_50: 5 cm
 CUBE_HALF_M = 0.025
+
+
+def robot_with_cell(tmp_path: Path, **cell_changes) -> Path:
+    """A copy of the lab robot YAML whose cell is the lab cell with ``cell_changes``; returns its path."""
+    cell = yaml.safe_load(CELL.read_text()) | cell_changes
+    (tmp_path / "cell.yaml").write_text(yaml.safe_dump(cell))
+    robot = yaml.safe_load(ROBOT.read_text())
+    for key in ("urdf", "gripper", "hand_eye_file"):
+        robot[key] = str((ROBOT.parent / robot[key]).resolve())
+    robot["cell"] = str(tmp_path / "cell.yaml")
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.safe_dump(robot))
+    return path
 
 
 def cube_scene(path: Path, xy_m: tuple[float, float] = (0.0, 0.0)) -> Path:

@@ -31,13 +31,13 @@ def _demo(tmp_path: Path, text_changes: dict[str, str] | None = None, **changes)
 @pytest.mark.parametrize(
     ("changes", "key"),
     [
-        ({"workspace": {"center_base_m": [0.45, ".nan", 0.0]}}, "workspace.center_base_m[1]"),
+        ({"segmentation": {"min_object_height_m": ".nan"}}, "segmentation.min_object_height_m"),
         ({"observation": {"aux_offsets_m": [[0.15, -0.25, 0.28], [0.1, 0.2, ".inf"]]}},
          "observation.aux_offsets_m[1][2]"),
         ({"drop_q_rad": [-1.2, ".nan", -1.8, -1.0, 1.5708, 0.0]}, "drop_q_rad[1]"),
         ({"selection": {"min_score": ".nan"}}, "selection.min_score"),
         ({"selection": {"min_score": "-.inf"}}, "selection.min_score"),
-        ({"safety": {"table_clearance_m": ".inf"}}, "safety.table_clearance_m"),
+        ({"safety": {"tcp_box_height_m": ".inf"}}, "safety.tcp_box_height_m"),
     ],
 )
 def test_non_finite_numbers_fail_at_load(tmp_path, changes, key):

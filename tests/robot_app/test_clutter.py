@@ -15,7 +15,7 @@ from robot_app.cli import main as cli_main
 from robot_app.clutter import State
 from robot_app.runlog import read_events
 from robot_app.session import open_session
-from tests.robot_app.app_helpers import REPO, TopObjectEstimator, app_config, cube_scene
+from tests.robot_app.app_helpers import REPO, TopObjectEstimator, app_config, cube_scene, robot_with_cell
 
 MOTION_STATES = [State.HOME, State.MOVE_REF, State.MOVE_AUX, State.PREGRASP, State.APPROACH, State.LIFT,
                  State.PLACE]
@@ -142,12 +142,13 @@ def test_cli_refuses_bad_configs_and_unconfirmed_real_robots(tmp_path, capsys):
 
 
 def lab_config(tmp_path, port: int, speed_factor: int = 30):
-    """configs/app/cr5_d435.yaml pointed at 127.0.0.1:port, with the robot's speed factor set."""
+    """configs/app/cr5_d435.yaml pointed at 127.0.0.1:port, with the cell's speed factor set."""
     text = (REPO / "configs" / "app" / "cr5_d435.yaml").read_text()
     text = text.replace("../robot/cr5.yaml", str(REPO / "configs/robot/cr5.yaml"))
     text = text.replace("../camera/d435.yaml", str(REPO / "configs/camera/d435.yaml"))
     text = text.replace("host: 192.168.5.1", f"host: 127.0.0.1\n    dashboard_port: {port}\n    connect_timeout_s: 0.5")
-    text = text.replace("    speed_factor_percent: 30\n", f"    speed_factor_percent: {speed_factor}\n", 1)
+    robot = robot_with_cell(tmp_path, speed_factor_percent=speed_factor)
+    text = text.replace(str(REPO / "configs/robot/cr5.yaml"), str(robot))
     path = tmp_path / "lab.yaml"
     path.write_text(text)
     return path

@@ -180,6 +180,7 @@ def write_config(tmp_path: Path, **changes) -> Path:
     data = yaml.safe_load(CONFIG.read_text())
     data["urdf"] = str(CONFIG.parent / data["urdf"])
     data["gripper"] = str((CONFIG.parent / data["gripper"]).resolve())
+    data["cell"] = str((CONFIG.parent / data["cell"]).resolve())
     data.update(changes)
     path = tmp_path / "robot.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -191,7 +192,8 @@ def write_config(tmp_path: Path, **changes) -> Path:
     [
         ({"max_velocity_rad_s": [1.5, 1.5, -1.0, 1.5, 1.5, 1.5]}, "max_velocity_rad_s[2]"),
         ({"max_jerk_rad_s3": [40.0] * 5}, "max_jerk_rad_s3"),
-        ({"controller_period_s": 0.5}, "controller_period_s"),
+        ({"controller_period_s": 0.5}, "controller_period_s"),  # a fact of the cell: not a robot key
+        ({"cell": "missing.yaml"}, "cell"),
         ({"camera_mount": {"translation_m": [0, 0, 2.0]}}, "camera_mount.translation_m[2]"),
         ({"speed": 3}, "speed"),
         ({"home_q_rad": [0.0, 0.0, 3.0, 0.0, 0.0, 0.0]}, "home_q_rad[2]"),

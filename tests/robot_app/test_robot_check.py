@@ -160,7 +160,7 @@ def test_slow_feedback_and_replies_fail_the_controller_check(cell):
 def _lab_config(tmp_path: Path, fake: FakeDobotController) -> Path:
     robot = {"host": "127.0.0.1", "protocol": fake.protocol, "dashboard_port": fake.ports["dashboard"],
              "motion_port": fake.ports.get("motion", 30003), "feedback_port": fake.ports["feedback"],
-             "execution": "movj", "speed_factor_percent": 30,
+             "execution": "movj",
              "reply_timeout_s": 2.0, "feedback_timeout_s": 3.0}
     data = {"robot_config": str(REPO / "configs" / "robot" / "cr5.yaml"), "backend": "real",
             "robot": {"type": "dobot", "settings": robot},

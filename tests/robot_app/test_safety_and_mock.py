@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from estimator.geometry import invert, make_transform, rot_x, rotation_angle, viewpoint_to_rotation
+from estimator.geometry import invert, rot_x, rotation_angle, viewpoint_to_rotation
 from estimator.grasp import GraspSet
-from robot_app.app_config import SafetyConfig, WorkspaceConfig
+from robot_app.app_config import SafetyConfig
 from robot_app.backends.base import CameraTimeout, RobotAlarm, RobotCommandError
 from robot_app.backends.factory import make_devices
 from robot_app.backends.mock import MockConfig, MockFault, make_mock_devices
@@ -22,8 +22,7 @@ from sim.objects import ObjectLibrary
 from sim.scenes import SceneConfig, generate_scene
 from tests.robot_app.app_helpers import CUBE_HALF_M, CUBE_ID, REPO, app_config, cube_scene
 
-WORKSPACE = WorkspaceConfig()
-T_BASE_TABLE = make_transform(np.eye(3), WORKSPACE.center_base_m)
+T_BASE_TABLE = RobotModel.from_config(REPO / "configs" / "robot" / "cr5.yaml").cell.T_base_table
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +34,7 @@ def model():
 def mock(model, tmp_path):
     cfg = MockConfig(scene_file=str(cube_scene(tmp_path / "scene.json")), depth_noise=None, mount_error_m=0.0,
                      mount_error_deg=0.0)
-    shared, robot, camera, gripper = make_mock_devices(cfg, model, T_BASE_TABLE, WORKSPACE.size_m)
+    shared, robot, camera, gripper = make_mock_devices(cfg, model)
     with robot, camera, gripper:
         yield shared, robot, camera, gripper
 
@@ -46,7 +45,7 @@ def scaled(traj: Trajectory, factor: float) -> Trajectory:
 
 
 def test_safety_passes_planned_motion_and_refuses_each_kind_of_violation(model):
-    safety = SafetyLayer(model, SafetyConfig(), WORKSPACE)
+    safety = SafetyLayer(model, SafetyConfig())
     q0 = model.home_q
     q1 = q0 + np.array([0.3, -0.2, 0.2, 0.1, 0.0, 0.4])
     traj = plan_joint_move(q0, q1, model, 0.008)
@@ -55,7 +54,7 @@ def test_safety_passes_planned_motion_and_refuses_each_kind_of_violation(model):
     fast = Trajectory(traj.period_s, traj.q[::3], traj.qd[::3], traj.qdd[::3])  # positions jump 3x per period
     assert any("velocity" in p for p in safety.violations(fast))
     assert any("starts" in p for p in safety.violations(traj, q0 + 0.05))
-    tight = SafetyLayer(model, SafetyConfig(limit_margin=0.5), WORKSPACE)
+    tight = SafetyLayer(model, SafetyConfig(limit_margin=0.5))
     assert any("allowed 0.5" in p for p in tight.violations(traj))
     # A move that takes the TCP into the table.
     T_low = model.fk(q0, "tcp")
@@ -72,7 +71,7 @@ def test_safety_passes_planned_motion_and_refuses_each_kind_of_violation(model):
 
 def test_guarded_robot_never_forwards_a_refused_motion(model, mock):
     shared, robot, _, _ = mock
-    guarded = GuardedRobot(robot, SafetyLayer(model, SafetyConfig(), WORKSPACE))
+    guarded = GuardedRobot(robot, SafetyLayer(model, SafetyConfig()))
     traj = plan_joint_move(model.home_q, model.home_q + 0.3, model, 0.008)
     with pytest.raises(SafetyViolation):
         guarded.execute(scaled(traj, 2.0))
@@ -94,7 +93,7 @@ def test_mock_robot_rejects_what_a_controller_would(model, mock):
 def test_mock_faults_stop_the_arm_part_way_and_block_further_motion(model, tmp_path):
     cfg = MockConfig(scene_file=str(cube_scene(tmp_path / "scene.json")), depth_noise=None,
                      faults=[MockFault("alarm", at_call=2, at_fraction=0.5), MockFault("camera_timeout", at_call=1)])
-    shared, robot, camera, _ = make_mock_devices(cfg, model, T_BASE_TABLE, WORKSPACE.size_m)
+    shared, robot, camera, _ = make_mock_devices(cfg, model)
     with robot, camera:
         with pytest.raises(CameraTimeout):
             camera.read()
@@ -128,7 +127,7 @@ def test_mock_camera_sees_the_table_where_kinematics_says(model, mock):
 
 def test_mock_camera_mount_differs_from_the_configured_one_by_the_configured_error(model, tmp_path):
     cfg = MockConfig(scene_file=str(cube_scene(tmp_path / "scene.json")), mount_error_m=0.002, mount_error_deg=0.5)
-    shared, *_ = make_mock_devices(cfg, model, T_BASE_TABLE, WORKSPACE.size_m)
+    shared, *_ = make_mock_devices(cfg, model)
     error = invert(model.T_flange_camera) @ shared.T_flange_camera_true
     assert np.rad2deg(rotation_angle(error[:3, :3], np.eye(3))) == pytest.approx(0.5, abs=1e-9)
     assert np.linalg.norm(error[:3, 3]) == pytest.approx(0.002, abs=1e-9)
@@ -169,7 +168,7 @@ def test_full_pick_of_one_object_through_mock_robot_and_gripper(model, mock):
 
 def test_a_slippery_world_or_a_missed_object_leaves_it_in_place(model, tmp_path):
     cfg = MockConfig(scene_file=str(cube_scene(tmp_path / "scene.json")), depth_noise=None, friction_mu=0.05)
-    shared, robot, _, gripper = make_mock_devices(cfg, model, T_BASE_TABLE, WORKSPACE.size_m)
+    shared, robot, _, gripper = make_mock_devices(cfg, model)
     with robot, gripper:
         plan = pick_plan(model, shared, robot.joint_positions())
         before = shared.world.pose(CUBE_ID)
@@ -200,7 +199,7 @@ def test_pick_from_a_seeded_scene_with_a_hand_computed_grasp(model, tmp_path):
     scene.save(tmp_path / "seeded.json")
     cfg = MockConfig(scene_file=str(tmp_path / "seeded.json"), depth_noise=None, mount_error_m=0.0,
                      mount_error_deg=0.0)
-    shared, robot, _, gripper = make_mock_devices(cfg, model, T_BASE_TABLE, WORKSPACE.size_m, library=library)
+    shared, robot, _, gripper = make_mock_devices(cfg, model, library=library)
     with robot, gripper:
         plan = pick_plan(model, shared, robot.joint_positions())
         robot.execute(plan.pregrasp)

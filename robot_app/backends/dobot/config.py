@@ -8,7 +8,6 @@ Example YAML for a V4 controller streaming ServoJ::
     protocol: v4
     execution: servoj
     servo_period_s: 0.03
-    speed_factor_percent: 30
 """
 
 from __future__ import annotations
@@ -63,7 +62,8 @@ class DobotConfig:
         servoj_max_lag_s: streaming is paced by the wall clock; a point that would go out more than
             this late (e.g. after a slow reply) ends execute() with RobotTimeout instead of a burst;
             smaller delays shift the rest of the stream, so no point is ever sent back to back [s].
-        speed_factor_percent: global speed ratio sent on connect (1..100; scales MovJ, not ServoJ).
+        speed_factor_percent: global speed ratio sent on connect (1..100; scales MovJ, not ServoJ);
+            the app sets it from the cell YAML and refuses it in an app config's robot settings.
         movj_waypoint_period_s: "movj": one waypoint per this much trajectory time (at most 60,
             the controller queue is 64 deep) [s].
         start_tolerance_rad: a trajectory must start within this of the measured joints [rad].

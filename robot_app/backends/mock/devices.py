@@ -19,6 +19,7 @@ Everything is seeded by ``MockConfig.seed``.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from estimator.analysis import analyze
+from estimator.cell import Box
 from estimator.config import resolve_path
 from estimator.geometry import PinholeCamera, invert, make_transform
 from robot_app.backends.base import (
@@ -79,8 +82,6 @@ class MockWorld:
         config: the mock settings.
         model: the robot model (limits, FK, configured mount).
         world: the objects on the table.
-        T_base_table: table frame in the robot base (origin at the workspace centre, z up).
-        workspace_half_m: half extent (x, y) of the workspace around the table origin [m].
         T_flange_camera_true: the camera mount the renderer uses (configured mount x error).
         camera: mock camera intrinsics.
         q: current joint positions [rad].
@@ -93,8 +94,6 @@ class MockWorld:
     config: MockConfig
     model: RobotModel
     world: World
-    T_base_table: NDArray[np.float64]
-    workspace_half_m: tuple[float, float]
     T_flange_camera_true: NDArray[np.float64]
     camera: PinholeCamera
     q: NDArray[np.float64]
@@ -110,22 +109,32 @@ class MockWorld:
     removed: list[int] = field(default_factory=list)
 
     @classmethod
-    def create(cls, config: MockConfig, model: RobotModel, T_base_table: NDArray, workspace_size_m: tuple[float, float],
-               library: ObjectLibrary | None = None, base_dir: Path | None = None) -> MockWorld:
-        """Build the world from the config: generated (or loaded) scene, true mount, home pose."""
+    def create(cls, config: MockConfig, model: RobotModel, library: ObjectLibrary | None = None,
+               base_dir: Path | None = None) -> MockWorld:
+        """Build the world from the config: generated (or loaded) scene on the cell's workspace, true
+        mount, home pose."""
         rng = np.random.default_rng(config.seed)
         library = library or ObjectLibrary()
         if config.scene_file is not None:
             scene = Scene.load(resolve_path(config.scene_file, base_dir))
         else:
-            scene = generate_scene(library, config.scene, seed=config.seed)
+            scene_config = dataclasses.replace(config.scene, workspace_size_m=model.cell.workspace_size_m)
+            scene = generate_scene(library, scene_config, seed=config.seed)
         camera = PinholeCamera.d435_640x480() if config.image_size == "640x480" else PinholeCamera.d435_1280x720()
         mount_error = perturbation(rng, config.mount_error_m, config.mount_error_deg)
         return cls(config=config, model=model, world=World.from_scene(scene, library),
-                   T_base_table=np.asarray(T_base_table, dtype=np.float64),
-                   workspace_half_m=(workspace_size_m[0] / 2, workspace_size_m[1] / 2),
                    T_flange_camera_true=model.T_flange_camera @ mount_error, camera=camera,
                    q=model.home_q.copy(), opening_m=model.gripper.max_width_m)
+
+    @property
+    def T_base_table(self) -> NDArray[np.float64]:
+        """(4, 4) the table frame in the robot base: the cell's."""
+        return self.model.cell.T_base_table
+
+    @property
+    def footprint(self) -> Box:
+        """The workspace area in the table frame, unbounded in z (where a released object falls back)."""
+        return self.model.cell.workspace_table().grown(below_m=np.inf, above_m=np.inf)
 
     def fault_for(self, kind_calls: tuple[str, ...], call: int) -> MockFault | None:
         for fault in self.config.faults:
@@ -266,8 +275,7 @@ class MockGripper(_MockDevice, Gripper):
         s = self.shared
         if s.held is not None:
             p = s.world.pose(s.held)[:3, 3]
-            in_workspace = abs(p[0]) <= s.workspace_half_m[0] and abs(p[1]) <= s.workspace_half_m[1]
-            if in_workspace:
+            if s.footprint.contains(p)[0]:  # released over the workspace: it falls back
                 s.world.move_object(s.held, s.T_table_held_origin)
             else:
                 s.world.remove_object(s.held)
@@ -289,7 +297,7 @@ class MockGripper(_MockDevice, Gripper):
         T_table_tip = T_table_tcp @ invert(g.T_grasp_tcp)
         R = T_table_tip[:3, :3]
         t = T_table_tip[:3, 3] - s.config.grasp_depth_m * R[:, 0]
-        result = s.world.analyze(R[None], t[None], s.opening_m, s.config.grasp_depth_m, g)
+        result = analyze(s.world.analysis_scene(), R[None], t[None], s.opening_m, s.config.grasp_depth_m, g)
         ok = (not result.collision[0] and result.object_id[0] >= 0
               and 0 < result.mu[0] <= s.config.friction_mu + 1e-9)
         if not ok:
@@ -306,9 +314,8 @@ class MockGripper(_MockDevice, Gripper):
         return self.shared.opening_m
 
 
-def make_mock_devices(config: MockConfig, model: RobotModel, T_base_table: NDArray,
-                      workspace_size_m: tuple[float, float], base_dir: Path | None = None,
+def make_mock_devices(config: MockConfig, model: RobotModel, base_dir: Path | None = None,
                       library: ObjectLibrary | None = None) -> tuple[MockWorld, MockRobot, MockCamera, MockGripper]:
     """The shared world and its three devices (not yet connected)."""
-    shared = MockWorld.create(config, model, T_base_table, workspace_size_m, library=library, base_dir=base_dir)
+    shared = MockWorld.create(config, model, library=library, base_dir=base_dir)
     return shared, MockRobot(shared), MockCamera(shared, base_dir), MockGripper(shared)
