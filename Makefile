@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PYTEST_ARGS ?=
 
-.PHONY: setup test demo bench lint clean
+.PHONY: setup test demo bench ablation ablation-eval lint clean
 
 setup: $(STAMP)
 
@@ -64,6 +64,17 @@ bench: setup
 	$(PY) benchmarks/estimator.py --runs 5
 	$(PY) benchmarks/data.py --cpu-shards 1 --workers 2
 	$(PY) benchmarks/app.py --seeds 0-9
+
+# The paper's Table 2 at the cpu_small size (benchmarks/ablation.py): one row per call, resumable;
+# needs data/cpu (grasp-datagen --out data/cpu --preset cpu).  SEED=1 for the run-to-run spread.
+ROW ?=
+SEED ?= 0
+ablation: setup
+	@test -n "$(ROW)" || { echo "make ablation: set ROW=1..7 (the row of the paper's Table 2)"; exit 2; }
+	$(PY) benchmarks/ablation.py train --row $(ROW) --seed $(SEED)
+
+ablation-eval: setup
+	$(PY) benchmarks/ablation.py eval
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache
