@@ -36,6 +36,7 @@ sys.path.insert(0, str(ROOT))
 
 from _results import RESULTS, write_section  # noqa: E402
 
+from estimator.config import int_at_least  # noqa: E402
 from estimator.data.layout import SPLITS_HELP, resolve_splits, split_scenes  # noqa: E402
 from estimator.data.reader import GraspNetReader  # noqa: E402
 from estimator.evaluate import EvalConfig, evaluate_scenes  # noqa: E402
@@ -354,25 +355,24 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     parser.add_argument("command", choices=["train", "eval", "all"])
     parser.add_argument("--row", type=int, choices=sorted(ROWS), help="train: the row (default for all: every row)")
-    parser.add_argument("--seed", type=int, default=0, help="train: the training seed (default 0)")
+    parser.add_argument("--seed", type=int_at_least(0), default=0, help="train: the training seed (default 0)")
     parser.add_argument("--rows", nargs="+", type=int, default=None,
                         help="eval: only these rows (e.g. to fill the per-model cache in two processes)")
     parser.add_argument("--data", type=Path, default=ROOT / "data" / "cpu")
     parser.add_argument("--splits", default=None, help=SPLITS_HELP)
     parser.add_argument("--config", type=Path, default=BASE_CONFIG)
     parser.add_argument("--out", type=Path, default=None, help="runs folder (default runs/ablation)")
-    parser.add_argument("--steps", type=int, default=None, help=f"training steps per row (default {DEFAULT_STEPS})")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads per run (default 1)")
+    parser.add_argument("--steps", type=int_at_least(1), default=None,
+                        help=f"training steps per row (default {DEFAULT_STEPS})")
+    parser.add_argument("--threads", type=int_at_least(1), default=1, help="torch threads per run (default 1)")
     parser.add_argument("--split", nargs="+", default=["test_seen", "test_novel"], help="eval splits")
     parser.add_argument("--anns", nargs="+", type=int, default=[0, 8, 16, 24], help="eval views of each scene")
-    parser.add_argument("--aux-seed", type=int, default=0, help="seed of the aux-view draw at evaluation")
+    parser.add_argument("--aux-seed", type=int_at_least(0), default=0, help="seed of the aux-view draw at evaluation")
     parser.add_argument("--results", type=Path, default=None,
                         help="write the report here instead of the ablation section of RESULTS.md")
     parser.add_argument("--quick", action="store_true",
                         help=f"smoke run: {QUICK_STEPS} steps, one view per scene, into runs/ablation-quick")
     args = parser.parse_args(argv)
-    if args.steps is not None and args.steps <= 0:
-        parser.error(f"--steps must be > 0, got {args.steps}")
     if args.command == "train" and args.row is None:
         parser.error("train needs --row N (1-7)")
     args.steps = args.steps or (QUICK_STEPS if args.quick else DEFAULT_STEPS)

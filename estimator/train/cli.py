@@ -36,7 +36,7 @@ import torch
 import torch.distributed as dist
 import yaml
 
-from estimator.config import ConfigError, from_dict, load_yaml
+from estimator.config import ConfigError, from_dict, int_at_least, load_yaml
 from estimator.data.layout import SPLITS_HELP, resolve_splits, split_scenes
 from estimator.data.reader import DatasetFileError
 from estimator.model.checkpoint import CheckpointError
@@ -91,22 +91,19 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. model.fusion=none (YAML value; repeatable)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
-    p.add_argument("--epochs", type=int, default=None, help="override train.epochs")
-    p.add_argument("--max-steps", type=int, default=None, help="stop after this many steps in all")
+    p.add_argument("--epochs", type=int_at_least(1), default=None, help="override train.epochs")
+    p.add_argument("--max-steps", type=int_at_least(1), default=None, help="stop after this many steps in all")
     p.add_argument("--time-budget-min", type=float, default=None,
                    help="stop (with a checkpoint) after this many minutes of this invocation")
     p.add_argument("--splits", default=None, help=SPLITS_HELP)
     p.add_argument("--train-split", default="train", help="split to train on (default: train)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda (cuda:LOCAL_RANK under torchrun) or cuda:N")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    p.add_argument("--threads", type=int_at_least(1), default=None, help="torch CPU threads (default: torch's)")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    for flag, value in (("--epochs", args.epochs), ("--max-steps", args.max_steps), ("--threads", args.threads)):
-        if value is not None and value <= 0:
-            _parser().error(f"{flag} must be > 0, got {value}")
     if args.time_budget_min is not None and not args.time_budget_min > 0:
         _parser().error(f"--time-budget-min must be > 0, got {args.time_budget_min}")
     from estimator.train.trainer import Trainer

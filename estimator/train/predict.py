@@ -27,7 +27,7 @@ from typing import Literal
 import numpy as np
 from tqdm import tqdm
 
-from estimator.config import ConfigError
+from estimator.config import ConfigError, int_at_least
 from estimator.data.layout import SPLITS_HELP, resolve_splits, split_scenes
 from estimator.data.pairs import ViewPolicy, choose_aux_view, relative_pose
 from estimator.data.reader import DatasetFileError, GraspNetReader, WorkspaceConfig
@@ -99,13 +99,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", required=True, type=Path, help="dump root (scene_XXXX/{camera}/NNNN.npy)")
     parser.add_argument("--aux-policy", choices=["uniform", "fixed"], default="uniform",
                         help="uniform: any other view, seeded (the paper's protocol); fixed: the next view")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the aux-view draw (>= 0)")
+    parser.add_argument("--seed", type=int_at_least(0), default=0, help="seed of the aux-view draw (>= 0)")
     parser.add_argument("--camera", default="realsense", choices=["realsense", "kinect"])
     parser.add_argument("--anns", nargs="*", type=int, default=None, help="annotation ids (default: all)")
     parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda:0")
     args = parser.parse_args(argv)
-    if args.seed < 0:
-        parser.error(f"--seed must be >= 0, got {args.seed}")
     try:
         splits, _ = resolve_splits(args.splits, args.data)
         scenes = split_scenes(args.split, splits)

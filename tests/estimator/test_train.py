@@ -245,7 +245,7 @@ def test_grasp_train_bad_input_is_one_line_and_exit_2(tmp_path, capsys, case):
         with pytest.raises(SystemExit) as exc:
             cli.main([*args, "--max-steps", "0"])
         assert exc.value.code == 2
-        assert "--max-steps must be > 0" in capsys.readouterr().err
+        assert "argument --max-steps: must be >= 1, got 0" in capsys.readouterr().err
         return
     assert cli.main(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
