@@ -178,8 +178,13 @@ def evaluate(args: argparse.Namespace) -> int:
     splits, _ = resolve_splits(args.splits, args.data)
     reader = GraspNetReader(args.data)
     runs = _trained_runs(args.out, args.steps)
-    if args.rows:
-        runs = {row: seeds for row, seeds in runs.items() if row in args.rows}
+    if args.rows:  # fill the per-model caches only (e.g. while other rows still train)
+        for row in args.rows:
+            for seed, run in sorted(runs.get(row, {}).items()):
+                frames = evaluate_run(run, reader, splits, args)["frames"]
+                aps = ", ".join(f"{split} AP {_mean(frames, split, 'ap'):.2f}" for split in args.split)
+                print(f"row {row} seed {seed}: {aps}", flush=True)
+        return 0
     if BASELINE not in runs:
         print(f"ablation: error: no finished row {BASELINE} (baseline) of {args.steps} steps under {args.out}; "
               f"train it first: python benchmarks/ablation.py train --row {BASELINE}", file=sys.stderr)
@@ -357,7 +362,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--row", type=int, choices=sorted(ROWS), help="train: the row (default for all: every row)")
     parser.add_argument("--seed", type=int_at_least(0), default=0, help="train: the training seed (default 0)")
     parser.add_argument("--rows", nargs="+", type=int, default=None,
-                        help="eval: only these rows (e.g. to fill the per-model cache in two processes)")
+                        help="eval: only evaluate these rows into their per-model caches, no report (e.g. while "
+                             "other rows still train)")
     parser.add_argument("--data", type=Path, default=ROOT / "data" / "cpu")
     parser.add_argument("--splits", default=None, help=SPLITS_HELP)
     parser.add_argument("--config", type=Path, default=BASE_CONFIG)
