@@ -15,7 +15,10 @@ executes.  Hand and fingers are gravity-compensated so the weld carries only con
 
 Collision bits: objects, table and walls have contype = conaffinity = 1; gripper geoms have
 contype 2 and conaffinity 1, so they touch everything except each other.  A removed object (and a
-disabled wall) gets contype = conaffinity = 0 at run time.
+disabled wall) gets contype = conaffinity = 0 at run time.  NOTE(physics): every geom must be
+compiled with collisions on: MuJoCo leaves a geom compiled with contype = conaffinity = 0 out of its
+body's collision tree, and switching it on later then has no effect (measured with mujoco 4.2: the
+drop box's walls let objects through).  The walls are compiled on and switched off at start.
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ _TORSION, _ROLLING = 0.005, 0.0001
 
 @dataclass(frozen=True)
 class BoxWalls:
-    """Four walls of an open box on the table (the "pile" drop box), disabled until switched on.
+    """Four walls of an open box on the table (the "pile" drop box); the world switches them off at start.
 
     Attributes:
         center_xy_m: box centre on the table [m].
@@ -74,7 +77,7 @@ def _walls_xml(walls: BoxWalls) -> str:
     for k, (dx, dy, sx, sy) in enumerate([(half + t / 2, 0, t / 2, half + t), (-half - t / 2, 0, t / 2, half + t),
                                            (0, half + t / 2, half + t, t / 2), (0, -half - t / 2, half + t, t / 2)]):
         out.append(f'<geom name="wall_{k}" type="box" size="{_f((sx, sy, h / 2))}" '
-                   f'pos="{_f((cx + dx, cy + dy, h / 2))}" contype="0" conaffinity="0" rgba="0.3 0.3 0.8 0.3"/>')
+                   f'pos="{_f((cx + dx, cy + dy, h / 2))}" contype="1" conaffinity="1" rgba="0.3 0.3 0.8 0.3"/>')
     return "\n".join(out)
 
 

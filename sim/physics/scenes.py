@@ -1,8 +1,10 @@
 """Tabletop scenes generated the VGN way, with physics (``vgn/simulation.py``; simulation.md 2.3).
 
 * pile: the drop box's walls go up around the workspace centre; each object is dropped with a
-  uniformly random rotation, its lowest point ``drop_height_m`` above the table, above a random
-  point of the central ``drop_area_fraction`` of the workspace, and the world runs until it rests
+  uniformly random rotation, its lowest point ``drop_height_m`` above the table (or
+  ``drop_clearance_m`` above the pile when the pile is higher), above a random
+  point of the central ``drop_area_fraction`` of the workspace (moved in as far as needed for the
+  rotated object to fit inside the box), and the world runs until it rests
   (at most ``drop_rest_s``); then the walls go, the world settles, and objects outside the
   workspace are removed, settling and pruning again until nothing leaves.
 * packed: at most ``packed_attempts`` tries; each places the next object of the pool upright (its
@@ -49,9 +51,12 @@ class PhysicsSceneConfig:
 
     Attributes:
         drop_height_m: pile: lowest point of a dropped object above the table [m] (VGN: 0.2).
+        drop_clearance_m: pile: ... or this far above the pile's top when the pile is higher [m]
+            (a drop must never start inside an object).
         drop_area_fraction: pile: drop points lie in this central fraction of the workspace
             (VGN: the middle third).
-        box_inner_m: pile: inner side of the drop box [m].
+        box_inner_m: pile: inner side of the drop box [m] (VGN's box.urdf is not at hand; 0.2 m
+            keeps a 5-object pile mostly inside the 0.3 m workspace).
         box_height_m: pile: wall height [m].
         drop_rest_s: pile: longest wait for rest after each drop [s] (VGN: 1).
         settle_s: longest final settling [s].
@@ -64,8 +69,9 @@ class PhysicsSceneConfig:
     """
 
     drop_height_m: float = 0.2
+    drop_clearance_m: float = 0.02
     drop_area_fraction: float = 1.0 / 3.0
-    box_inner_m: float = 0.16
+    box_inner_m: float = 0.2
     box_height_m: float = 0.25
     drop_rest_s: float = 1.0
     settle_s: float = 3.0
@@ -77,6 +83,7 @@ class PhysicsSceneConfig:
 
     def __post_init__(self) -> None:
         check(self.drop_height_m > 0, "drop_height_m", f"must be > 0, got {self.drop_height_m}")
+        check(self.drop_clearance_m >= 0, "drop_clearance_m", f"must be >= 0, got {self.drop_clearance_m}")
         check(0 < self.drop_area_fraction <= 1, "drop_area_fraction",
               f"must be in (0, 1], got {self.drop_area_fraction}")
         check(self.box_inner_m > 0, "box_inner_m", f"must be > 0, got {self.box_inner_m}")
@@ -92,6 +99,13 @@ class PhysicsSceneConfig:
 
 def _lowest_z(model: ObjectModel, R: NDArray[np.float64]) -> float:
     return float((model.simplified.vertices @ R.T)[:, 2].min())
+
+
+def _top_z(world: PhysicsWorld) -> float:
+    """Highest point of the objects in the world (table height 0 if none)."""
+    tops = [float((world.library.get(i).simplified.vertices @ T[:3, :3].T)[:, 2].max() + T[2, 3])
+            for i, T in world.object_poses().items()]
+    return max(tops, default=0.0)
 
 
 def _workspace_box(scene: SceneConfig, config: PhysicsSceneConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -115,7 +129,13 @@ def _pile(world: PhysicsWorld, ids: list[int], scene: SceneConfig, config: Physi
         R = Rotation.random(random_state=rng).as_matrix()
         xy = center + rng.uniform(-1.0, 1.0, 2) * half * config.drop_area_fraction
         model = world.library.get(i)
-        world.place_object(i, make_transform(R, (xy[0], xy[1], config.drop_height_m - _lowest_z(model, R))))
+        verts = model.simplified.vertices @ R.T
+        # keep the rotated footprint inside the box: an object dropped across a wall is shot out
+        room = 0.5 * config.box_inner_m - 0.002
+        lo, hi = center - room - verts[:, :2].min(axis=0), center + room - verts[:, :2].max(axis=0)
+        xy = np.where(lo <= hi, np.clip(xy, lo, hi), 0.5 * (lo + hi))
+        z_low = max(config.drop_height_m, _top_z(world) + config.drop_clearance_m)
+        world.place_object(i, make_transform(R, (xy[0], xy[1], z_low - float(verts[:, 2].min()))))
         world.settle(config.drop_rest_s, config.speed_tol_m_s)
     world.set_walls(False)
 

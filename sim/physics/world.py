@@ -169,6 +169,7 @@ class PhysicsWorld:
         self._step_wall_s = 0.0
         for i in object_ids:
             self._disable(i)
+        self.set_walls(False)  # compiled with collisions on (sim.physics.model, NOTE)
         self.reset_hand(self.gripper.tcp_poses(self._park_hand_pose()), gripper.max_width_m)
 
     # ------------------------------------------------------------------ construction
@@ -250,6 +251,12 @@ class PhysicsWorld:
         self._active.remove(object_id)
         self._disable(object_id)
         mujoco.mj_forward(self.model, self.data)
+
+    def set_object_velocity(self, object_id: int, linear_m_s: ArrayLike, angular_rad_s: ArrayLike = (0, 0, 0)) -> None:
+        """Set an object's linear velocity (table frame) [m/s] and angular velocity (object frame) [rad/s]."""
+        v = self._dadr[self._require(object_id)]
+        self.data.qvel[v:v + 3] = np.asarray(linear_m_s, dtype=np.float64)
+        self.data.qvel[v + 3:v + 6] = np.asarray(angular_rad_s, dtype=np.float64)
 
     def object_poses(self) -> dict[int, NDArray[np.float64]]:
         """``T_table_object`` (4, 4) of every object in the world, keyed by id."""

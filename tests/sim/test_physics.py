@@ -15,6 +15,7 @@ from estimator.config import ConfigError
 from estimator.geometry import invert, make_transform, rot_z
 from sim.objects import ObjectLibrary
 from sim.physics import (
+    BoxWalls,
     DecompositionConfig,
     GraspStatus,
     PhysicsConfig,
@@ -233,6 +234,17 @@ def test_remove_object_and_workspace_queries(library, config):
 
 
 # --------------------------------------------------------------------------- scenes
+
+
+@pytest.mark.parametrize("walls_on", [True, False])
+def test_drop_box_walls_hold_objects_only_when_on(library, config, walls_on):
+    world = PhysicsWorld.create(library, [CUBE], config, walls=BoxWalls(inner_size_m=0.15))
+    world.set_walls(walls_on)
+    world.place_object(CUBE, make_transform(None, (0.0, 0.0, 0.03)))
+    world.set_object_velocity(CUBE, (0.0, 1.5, 0.0))  # thrown towards the +y wall (inner face y = 0.075)
+    world.step(round(0.5 / config.timestep_s))
+    y = world.object_poses()[CUBE][1, 3]
+    assert (y <= 0.075 - 0.025 + 0.002) if walls_on else (y > 0.1)
 
 
 @pytest.fixture(scope="module")
