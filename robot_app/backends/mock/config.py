@@ -56,7 +56,7 @@ class MockConfig:
     Attributes:
         seed: seeds the scene, the depth noise and the mount error.
         scene: how the objects are laid out (``sim.scenes.SceneConfig``); the table
-            frame's origin is the app's workspace centre.
+            frame is the cell's (origin at the workspace centre) and so is the workspace size.
         scene_file: a saved scene (JSON) to use instead of generating one.
         image_size: mock camera resolution (a D435 colour stream).
         depth_noise: RealSense-like depth noise; null = exact depth.
