@@ -58,17 +58,20 @@ def main(argv: list[str] | None = None) -> None:
                                        args.seed, physics=physics, config=PhysicsSceneConfig(), object_ids=pool)
     print(f"scene: {args.layout}, seed {args.seed}, {len(scene)} of {args.objects} objects kept, "
           f"{time.perf_counter() - t0:.2f} s wall (meshes, collision models, drops, settling) [s]")
-    before = world.stats()
+    before, cpu0 = world.stats(), time.process_time()
     world.step(args.steps)
-    after = world.stats()
+    after, cpu = world.stats(), time.process_time() - cpu0
     rate = (after.steps - before.steps) / (after.step_wall_s - before.step_wall_s)
-    print(f"step rate: {rate:.0f} steps/s with {len(scene)} objects at rest, hand parked "
-          f"(timestep {physics.timestep_s} s: {rate * physics.timestep_s:.1f}x real time)")
-    times, sim_times, ok = [], [], 0
+    print(f"step rate: {rate:.0f} steps/s wall, {args.steps / cpu:.0f} steps/s of process CPU time, with "
+          f"{len(scene)} objects at rest, hand parked (timestep {physics.timestep_s} s: "
+          f"{rate * physics.timestep_s:.1f}x real time)")
+    times, cpu_times, sim_times, ok = [], [], [], 0
     for i in list(world.object_ids):
         if i not in world.object_ids:
             continue
+        cpu0 = time.process_time()
         outcome = world.execute_grasp(_top_down_grasp(world, i), world.gripper.max_width_m)
+        cpu_times.append(time.process_time() - cpu0)
         times.append(outcome.wall_time_s)
         sim_times.append(outcome.sim_time_s)
         ok += outcome.success
@@ -77,7 +80,8 @@ def main(argv: list[str] | None = None) -> None:
         world.park_hand()
         world.settle(1.0)
     print(f"execute_grasp: {len(times)} grasps, {ok} held; wall {np.mean(times):.3f} +- {np.std(times):.3f} s "
-          f"(max {np.max(times):.3f}) per grasp for {np.mean(sim_times):.2f} s simulated [s]")
+          f"(max {np.max(times):.3f}), CPU {np.mean(cpu_times):.3f} s, per grasp for {np.mean(sim_times):.2f} s "
+          "simulated [s]")
     print(f"overall: {world.step_rate_hz():.0f} steps/s over {world.stats().steps} steps")
 
 

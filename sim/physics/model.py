@@ -100,7 +100,7 @@ def _hand_xml(gripper: GripperConfig, config: PhysicsConfig, T_table_hand: NDArr
         fingers.append(f"""
       <body name="finger_{side}" gravcomp="1">
         <joint name="finger_{side}" type="slide" axis="0 {sign} 0" range="{_f((lo, hi))}" limited="true"
-               damping="{config.finger_damping_n_s_m:.9g}"/>
+               damping="{config.finger_damping_n_s_m:.9g}" solreflimit="{config.contact_timeconst_s:.9g} 1"/>
         <inertial pos="{_f((x_tip - L / 2, sign * fw / 2, 0))}" mass="{fm:.9g}" diaginertia="{finger_inertia}"/>
         <geom name="finger_{side}" type="box" size="{_f((L / 2, fw / 2, hz))}"
               pos="{_f((x_tip - L / 2, sign * fw / 2, 0))}" {pad} rgba="0.2 0.2 0.2 1"/>

@@ -442,8 +442,10 @@ class PhysicsWorld:
         self.set_opening(self.gripper.min_width_m, duration_s)
 
     def opening_m(self) -> float:
-        """Current distance between the finger pads [m]."""
-        return float(self.data.qpos[self._finger_qadr].sum())
+        """Current distance between the finger pads [m], read like the gripper's own sensor: within
+        [min_width_m, max_width_m] (squeezing nothing, the soft joint limit gives ~1 mm under the force limit)."""
+        width = float(self.data.qpos[self._finger_qadr].sum())
+        return float(np.clip(width, self.gripper.min_width_m, self.gripper.max_width_m))
 
     def _contact_pairs(self) -> NDArray[np.int64]:
         n = self.data.ncon
