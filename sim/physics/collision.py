@@ -19,9 +19,8 @@ open3d at module level, and coacd is imported only inside :func:`_run_coacd`.
 from __future__ import annotations
 
 import hashlib
+import io
 import logging
-import os
-import tempfile
 from dataclasses import asdict
 from pathlib import Path
 
@@ -30,6 +29,7 @@ import open3d as o3d
 import trimesh
 from numpy.typing import NDArray
 
+from estimator.io import atomic_write
 from sim.objects import ObjectModel
 from sim.physics.config import DecompositionConfig
 
@@ -77,14 +77,9 @@ def _run_coacd(mesh: trimesh.Trimesh, config: DecompositionConfig) -> list[NDArr
 
 def _write_atomic(path: Path, parts: list[NDArray[np.float64]]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.stem + ".", suffix=".tmp.npz", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **{f"part_{k:03d}": v for k, v in enumerate(parts)})
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    buffer = io.BytesIO()
+    np.savez(buffer, **{f"part_{k:03d}": v for k, v in enumerate(parts)})
+    atomic_write(path, buffer.getvalue())
 
 
 def _read(path: Path) -> list[NDArray[np.float64]]:

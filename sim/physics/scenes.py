@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
+from estimator.cell import Box
 from estimator.config import check
 from estimator.geometry import make_transform, rot_z
 from estimator.gripper import GripperConfig
@@ -108,16 +109,15 @@ def _top_z(world: PhysicsWorld) -> float:
     return max(tops, default=0.0)
 
 
-def _workspace_box(scene: SceneConfig, config: PhysicsSceneConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _workspace_box(scene: SceneConfig, config: PhysicsSceneConfig) -> Box:
     c, half = np.asarray(scene.workspace_center_m), 0.5 * np.asarray(scene.workspace_size_m)
-    return np.r_[c - half, -0.05], np.r_[c + half, config.workspace_height_m]
+    return Box.of(np.r_[c - half, -0.05], np.r_[c + half, config.workspace_height_m])
 
 
-def _settle_and_prune(world: PhysicsWorld, lo: NDArray[np.float64], hi: NDArray[np.float64],
-                      config: PhysicsSceneConfig) -> None:
+def _settle_and_prune(world: PhysicsWorld, box: Box, config: PhysicsSceneConfig) -> None:
     while True:
         world.settle(config.settle_s, config.speed_tol_m_s)
-        if not world.prune(lo, hi):
+        if not world.prune(box):
             return
 
 
@@ -210,8 +210,8 @@ def build_physics_scene(
         _pile(world, candidates, scene_config, config, rng)
     else:
         _packed(world, candidates, wanted, scene_config, config, rng)
-    lo, hi = _workspace_box(scene_config, config)
-    _settle_and_prune(world, lo, hi, config)
+    box = _workspace_box(scene_config, config)
+    _settle_and_prune(world, box, config)
     scene = world.to_scene(scene_config.layout, seed)
     if len(scene) < wanted:
         log.info("physics scene seed %d (%s): %d of %d objects", seed, scene_config.layout, len(scene), wanted)

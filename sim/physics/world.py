@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
+from estimator.cell import Box
 from estimator.geometry import invert, make_transform
 from estimator.gripper import GripperConfig, load_gripper
 from sim.objects import ObjectLibrary
@@ -272,15 +273,15 @@ class PhysicsWorld:
         ids = np.array(list(poses), dtype=np.int64)
         return Scene(seed, layout, ids, np.array([poses[i] for i in ids]).reshape(len(ids), 4, 4))
 
-    def objects_in_workspace(self, lo_m: ArrayLike, hi_m: ArrayLike) -> set[int]:
-        """Ids of the objects whose frame origin is inside the axis-aligned box [lo_m, hi_m] (table frame)."""
-        lo, hi = np.asarray(lo_m, dtype=np.float64), np.asarray(hi_m, dtype=np.float64)
-        return {i for i in self._active
-                if np.all(self.data.xpos[self._body[i]] >= lo) and np.all(self.data.xpos[self._body[i]] <= hi)}
+    def objects_in_workspace(self, box: Box) -> set[int]:
+        """Ids of the objects whose frame origin is inside ``box`` (table frame)."""
+        ids = sorted(self._active)
+        inside = box.contains(np.array([self.data.xpos[self._body[i]] for i in ids]).reshape(-1, 3))
+        return {i for i, keep in zip(ids, inside) if keep}
 
-    def prune(self, lo_m: ArrayLike, hi_m: ArrayLike) -> list[int]:
-        """Remove the objects outside the box [lo_m, hi_m] (VGN's workspace pruning); returns their ids."""
-        inside = self.objects_in_workspace(lo_m, hi_m)
+    def prune(self, box: Box) -> list[int]:
+        """Remove the objects outside ``box`` (table frame; VGN's workspace pruning); returns their ids."""
+        inside = self.objects_in_workspace(box)
         gone = [i for i in self._active if i not in inside]
         for i in gone:
             self.remove_object(i)

@@ -11,6 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from estimator.cell import Box
 from estimator.config import ConfigError
 from estimator.geometry import invert, make_transform, rot_z
 from sim.objects import ObjectLibrary
@@ -223,7 +224,7 @@ def test_remove_object_and_workspace_queries(library, config):
                   np.array([make_transform(None, (0.0, 0.0, 0.025)), make_transform(None, (0.3, 0.0, 0.04))]))
     world = PhysicsWorld.from_scene(scene, library, config)
     world.settle(0.5)
-    assert world.objects_in_workspace((-0.15, -0.15, -0.05), (0.15, 0.15, 0.3)) == {CUBE}
+    assert world.objects_in_workspace(Box((-0.15, -0.15, -0.05), (0.15, 0.15, 0.3))) == {CUBE}
     world.remove_object(CUBE)
     assert set(world.object_poses()) == {BOX}
     with pytest.raises(KeyError, match="not in the world"):
