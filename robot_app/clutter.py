@@ -37,7 +37,7 @@ from estimator.cell import Box
 from estimator.geometry import look_at, transform_points
 from estimator.grasp import GraspSet
 from estimator.pointcloud import cloud_from_depth, voxel_first_indices
-from robot_app.app_config import AppConfig
+from robot_app.app_config import AppConfig, ObservationConfig
 from robot_app.backends.base import BackendError, Camera, Gripper, RGBDFrame
 from robot_app.kinematics import RobotModel
 from robot_app.planning import GraspPlan, PlanFailure, plan_grasp, plan_joint_move
@@ -46,7 +46,8 @@ from robot_app.safety import GuardedRobot, SafetyViolation
 from robot_app.selection import CandidateRejection, select_candidates
 from robot_app.signals import OperatorStop, hold
 
-__all__ = ["AttemptOutcome", "ClutterRemoval", "GraspPredictor", "RunSummary", "State", "StopReason"]
+__all__ = ["AttemptOutcome", "ClutterRemoval", "GraspPredictor", "ObservationUnreachable", "RunSummary", "State",
+           "StopReason", "plan_observation_poses"]
 
 log = logging.getLogger(__name__)
 
@@ -139,6 +140,38 @@ class _Fault(Exception):
     """Internal: carries the original fault out of the cycle loop to SAFE_STOP."""
 
 
+class ObservationUnreachable(ValueError):
+    """An observation pose has no IK solution; the message names the config keys to check."""
+
+
+def plan_observation_poses(
+    observation: ObservationConfig, model: RobotModel,
+    on_aux_unreachable: Callable[[tuple[float, float, float]], None] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64] | None, NDArray[np.float64] | None]:
+    """(q_ref, q_aux, aux offset used) [rad, rad, m]: the reference camera ``ref_height_m`` above the
+    cell's workspace centre looking down, and the first reachable ``aux_offsets_m`` view looking at the
+    centre (None, None without ``use_aux``); ``on_aux_unreachable`` hears every offset skipped.
+
+    Raises:
+        ObservationUnreachable: the reference pose, or every aux candidate, is unreachable.
+    """
+    centre = np.asarray(model.cell.table_origin_base_m)
+    up = np.asarray(observation.image_up_base)
+    ref = model.ik(look_at(centre + [0.0, 0.0, observation.ref_height_m], centre, up), model.home_q, frame="camera")
+    if not ref.success:
+        raise ObservationUnreachable("reference observation pose is unreachable: check the cell's "
+                                     "table_origin_base_m and observation.ref_height_m")
+    if not observation.use_aux:
+        return ref.q, None, None
+    for offset in observation.aux_offsets_m:
+        aux = model.ik(look_at(centre + np.asarray(offset), centre, up), ref.q, frame="camera")
+        if aux.success:
+            return ref.q, aux.q, np.asarray(offset)
+        if on_aux_unreachable is not None:
+            on_aux_unreachable(offset)
+    raise ObservationUnreachable("no auxiliary observation pose is reachable: check observation.aux_offsets_m")
+
+
 @dataclass
 class _Views:
     ref: RGBDFrame
@@ -207,28 +240,13 @@ class ClutterRemoval:
         self.robot.execute(traj)
 
     # -- observation poses -----------------------------------------------------------------
-    def _observation_q(self, T_base_camera: NDArray, q_seed: NDArray) -> NDArray | None:
-        result = self.model.ik(T_base_camera, q_seed, frame="camera")
-        return result.q if result.success else None
-
     def _plan_observation_poses(self) -> tuple[NDArray, NDArray | None, NDArray | None]:
-        """(q_ref, q_aux, aux offset used); raises a fault if the reference pose is unreachable."""
-        centre = np.asarray(self.model.cell.table_origin_base_m)
-        up = np.asarray(self.cfg.observation.image_up_base)
-        T_ref = look_at(centre + [0.0, 0.0, self.cfg.observation.ref_height_m], centre, up)
-        q_ref = self._observation_q(T_ref, self.model.home_q)
-        if q_ref is None:
-            raise _Fault("reference observation pose is unreachable: check the cell's table_origin_base_m and "
-                         "observation.ref_height_m")
-        if not self.cfg.observation.use_aux:
-            return q_ref, None, None
-        for offset in self.cfg.observation.aux_offsets_m:
-            T_aux = look_at(centre + np.asarray(offset), centre, up)
-            q_aux = self._observation_q(T_aux, q_ref)
-            if q_aux is not None:
-                return q_ref, q_aux, np.asarray(offset)
-            self.log.event("aux_pose_unreachable", offset_m=list(offset))
-        raise _Fault("no auxiliary observation pose is reachable: check observation.aux_offsets_m")
+        """(q_ref, q_aux, aux offset used); an unreachable pose is a fault."""
+        try:
+            return plan_observation_poses(self.cfg.observation, self.model,
+                                          lambda offset: self.log.event("aux_pose_unreachable", offset_m=list(offset)))
+        except ObservationUnreachable as exc:
+            raise _Fault(str(exc)) from None
 
     # -- perception ------------------------------------------------------------------------
     def _capture(self, view: str) -> tuple[RGBDFrame, NDArray, NDArray]:

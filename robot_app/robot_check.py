@@ -46,17 +46,16 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from estimator.config import ConfigError, check
-from estimator.geometry import look_at
 from robot_app.app_config import AppConfig
 from robot_app.backends.base import BackendError, Camera, Gripper
 from robot_app.backends.dobot import DobotCR5Robot, DobotDigitalGripper, RobotMode
 from robot_app.backends.factory import Devices
+from robot_app.clutter import ObservationUnreachable, plan_observation_poses
 from robot_app.kinematics import RobotModel
 from robot_app.planning import plan_joint_move
 from robot_app.safety import GuardedRobot, SafetyLayer, SafetyViolation, check_speed_factor
 
-__all__ = ["CheckOptions", "CheckReport", "CheckResult", "Status", "main", "observation_configurations",
-           "reference_configurations", "run_checks"]
+__all__ = ["CheckOptions", "CheckReport", "CheckResult", "Status", "main", "reference_configurations", "run_checks"]
 
 log = logging.getLogger(__name__)
 
@@ -156,27 +155,6 @@ def reference_configurations(model: RobotModel, cfg: AppConfig, count: int, seed
     rng = np.random.default_rng(seed)
     random = rng.uniform(model.lower_limits, model.upper_limits, size=(max(0, count - len(fixed)), 6))
     return np.vstack([np.clip(fixed, model.lower_limits, model.upper_limits), random])
-
-
-def observation_configurations(cfg: AppConfig, model: RobotModel) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(q_ref, q_aux) [rad]: the reference view from ``ref_height_m`` above the workspace centre and
-    the first reachable ``aux_offsets_m`` view, both looking at the centre (the clutter run's poses).
-
-    Raises:
-        ValueError: a pose is unreachable (the message names the config key to check).
-    """
-    centre = np.asarray(model.cell.table_origin_base_m)
-    up = np.asarray(cfg.observation.image_up_base)
-    T_ref = look_at(centre + [0.0, 0.0, cfg.observation.ref_height_m], centre, up)
-    ref = model.ik(T_ref, model.home_q, frame="camera")
-    if not ref.success:
-        raise ValueError("the reference observation pose is unreachable: check the cell's table_origin_base_m and "
-                         "observation.ref_height_m")
-    for offset in cfg.observation.aux_offsets_m:
-        aux = model.ik(look_at(centre + np.asarray(offset), centre, up), ref.q, frame="camera")
-        if aux.success:
-            return ref.q, aux.q
-    raise ValueError("no auxiliary observation pose is reachable: check observation.aux_offsets_m")
 
 
 # --- the checks ---------------------------------------------------------------------------------
@@ -372,8 +350,8 @@ def _check_motion(robot: DobotCR5Robot, model: RobotModel, cfg: AppConfig,
                   confirm: Callable[[str], bool]) -> CheckResult:
     try:
         check_speed_factor(robot.config.speed_factor_percent, cfg.safety)
-        q_ref, q_aux = observation_configurations(cfg, model)
-    except (SafetyViolation, ValueError) as exc:
+        q_ref, q_aux, _ = plan_observation_poses(dataclasses.replace(cfg.observation, use_aux=True), model)
+    except (SafetyViolation, ObservationUnreachable) as exc:
         return CheckResult("motion", Status.FAIL, str(exc))
     q_start = robot.joint_positions()
     goals = [("home", model.home_q), ("reference view", q_ref), ("auxiliary view", q_aux), ("home", model.home_q),
