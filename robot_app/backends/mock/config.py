@@ -68,6 +68,17 @@ class MockConfig:
         position_tolerance_rad: the mock controller rejects samples this far outside the limits.
         faults: injected faults.
         board: an optional calibration board on the table.
+        physics: ``none`` (default): the fast analytic mock: a grasp is decided by the grasp analysis
+            at the pose the arm reached and the object is glued to the TCP; nothing else moves.
+            ``mujoco``: the robot drives a simulated hand through a MuJoCo world built from the
+            same scene (``robot_app.backends.mock.physics``): the approach may push objects, the
+            gripper closes under its force limit, a grasp holds by VGN's rule (fingers touch an
+            object, opening above 10 % of the maximum), a released object falls, and objects
+            outside the workspace after a release leave the world; ``friction_mu`` and
+            ``grasp_depth_m`` are then unused (friction comes from the physics config).
+        physics_config: the physics settings (``sim.physics.PhysicsConfig``) for ``mujoco``;
+            null = the repository's ``configs/world/physics.yaml``; a relative path is resolved
+            against the app config's folder, like ``scene_file``.
     """
 
     seed: int = 0
@@ -83,6 +94,8 @@ class MockConfig:
     position_tolerance_rad: float = 1e-6
     faults: list[MockFault] = field(default_factory=list)
     board: MockBoardConfig | None = None
+    physics: Literal["none", "mujoco"] = "none"
+    physics_config: str | None = None
 
     def __post_init__(self) -> None:
         check(self.seed >= 0, "seed", f"must be >= 0, got {self.seed}")

@@ -14,6 +14,10 @@
   leaves the world when released outside the workspace (the drop zone); released inside, it falls
   back to where it was picked.
 
+With ``mock.physics: mujoco`` the robot, the gripper and the camera act on a MuJoCo world instead
+(``robot_app.backends.mock.physics``): the hand follows the executed trajectories, grasps are
+decided by contact, and the camera renders the physics' current object poses.
+
 Everything is seeded by ``MockConfig.seed``.
 """
 
@@ -23,6 +27,7 @@ import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -58,6 +63,9 @@ from sim.objects import ObjectLibrary
 from sim.scenes import Scene, generate_scene
 from sim.world import World
 
+if TYPE_CHECKING:
+    from robot_app.backends.mock.physics import MockPhysics
+
 __all__ = ["MockCamera", "MockGripper", "MockRobot", "MockWorld", "make_mock_devices"]
 
 MODE_IDLE, MODE_ERROR, MODE_COLLISION = 5, 9, 11
@@ -89,6 +97,8 @@ class MockWorld:
         opening_m: current gripper opening [m].
         executed: every trajectory the robot accepted (for tests: nothing moves after a fault).
         stops: how many times ``stop`` was called.
+        removed: the objects that left the world, in order (dropped outside the workspace).
+        physics: the MuJoCo world of ``mock.physics: mujoco`` (None: the analytic mock).
     """
 
     config: MockConfig
@@ -107,6 +117,7 @@ class MockWorld:
     execute_calls: int = 0
     read_calls: int = 0
     removed: list[int] = field(default_factory=list)
+    physics: MockPhysics | None = None
 
     @classmethod
     def create(cls, config: MockConfig, model: RobotModel, library: ObjectLibrary | None = None,
@@ -122,9 +133,15 @@ class MockWorld:
             scene = generate_scene(library, scene_config, seed=config.seed)
         camera = PinholeCamera.d435_640x480() if config.image_size == "640x480" else PinholeCamera.d435_1280x720()
         mount_error = perturbation(rng, config.mount_error_m, config.mount_error_deg)
-        return cls(config=config, model=model, world=World.from_scene(scene, library),
-                   T_flange_camera_true=model.T_flange_camera @ mount_error, camera=camera,
-                   q=model.home_q.copy(), opening_m=model.gripper.max_width_m)
+        shared = cls(config=config, model=model, world=World.from_scene(scene, library),
+                     T_flange_camera_true=model.T_flange_camera @ mount_error, camera=camera,
+                     q=model.home_q.copy(), opening_m=model.gripper.max_width_m)
+        if config.physics == "mujoco":
+            from robot_app.backends.mock.physics import MockPhysics  # MuJoCo only when asked for
+
+            shared.physics = MockPhysics.create(config, scene, library, shared.world, model, shared.q,
+                                                shared.footprint, base_dir)
+        return shared
 
     @property
     def T_base_table(self) -> NDArray[np.float64]:
@@ -212,7 +229,10 @@ class MockRobot(_MockDevice, Robot):
             time.sleep(s.config.time_scale * end * trajectory.period_s)
         s.executed.append(trajectory)
         s.q = trajectory.q[end].copy()
-        s.carry_held()
+        if s.physics is not None:
+            s.physics.follow(trajectory.q[: end + 1], trajectory.period_s)
+        else:
+            s.carry_held()
         if fault is not None:
             s.fault = _FAULT_ERRORS[fault.kind](f"injected {fault.kind} during motion {s.execute_calls}")
             raise s.fault
@@ -273,6 +293,10 @@ class MockGripper(_MockDevice, Gripper):
     def open(self, width_m: float | None = None, timeout_s: float = 5.0) -> None:
         self._require_connected()
         s = self.shared
+        if s.physics is not None:
+            s.removed.extend(s.physics.open(width_m))
+            s.opening_m = s.physics.opening_m()
+            return
         if s.held is not None:
             p = s.world.pose(s.held)[:3, 3]
             if s.footprint.contains(p)[0]:  # released over the workspace: it falls back
@@ -288,6 +312,10 @@ class MockGripper(_MockDevice, Gripper):
         self._require_connected()
         s = self.shared
         g = s.model.gripper
+        if s.physics is not None:
+            result = s.physics.close()
+            s.opening_m = result.width_m
+            return result
         if s.held is not None:
             return GraspResult(s.opening_m, True)
         if len(s.world) == 0:
@@ -311,7 +339,10 @@ class MockGripper(_MockDevice, Gripper):
 
     def width(self) -> float:
         self._require_connected()
-        return self.shared.opening_m
+        s = self.shared
+        if s.physics is not None:
+            s.opening_m = s.physics.opening_m()
+        return s.opening_m
 
 
 def make_mock_devices(config: MockConfig, model: RobotModel, base_dir: Path | None = None,
