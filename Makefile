@@ -65,6 +65,11 @@ bench: setup
 	$(PY) benchmarks/data.py --cpu-shards 1 --workers 2
 	$(PY) benchmarks/app.py --seeds 0-9
 
+# Issue 17's clutter-removal benchmark on the MuJoCo mock (clutter-bench --help; --full: 100 rounds x 5 seeds).
+.PHONY: bench-clutter
+bench-clutter: setup
+	$(VENV)/bin/clutter-bench
+
 # The paper's Table 2 at the cpu_small size (benchmarks/ablation.py): one row per call, resumable;
 # needs data/cpu (grasp-datagen --out data/cpu --preset cpu).  SEED=1 for the run-to-run spread.
 ROW ?=

@@ -1,0 +1,25 @@
+"""``clutter-bench --quick``: one physics pile cleared by the app loop, its CSV and chart written."""
+
+from __future__ import annotations
+
+import csv
+
+from robot_app.clutter_bench import CSV_FIELDS, RESULTS_SECTION, main
+
+
+def test_quick_benchmark_writes_the_attempt_csv_and_the_chart_but_not_results(tmp_path, capsys, monkeypatch):
+    written = []
+    monkeypatch.setattr("robot_app.clutter_bench._write_results_section", lambda *a: written.append(a))
+    # Convex objects (their hull is the collision model: no CoACD run in the test).
+    assert main(["--quick", "--objects", "102,103,105,106,104", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    with open(tmp_path / "attempts.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert rows and list(rows[0]) == CSV_FIELDS
+    assert {r["layout"] for r in rows} == {"pile"} and {r["estimator"] for r in rows} == {"model_free"}
+    assert {r["outcome"] for r in rows} <= {"SUCCESS", "SLIPPED"}
+    assert all(float(r["execute_s"]) > 0 for r in rows)
+    assert (tmp_path / "clutter_bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    table = [line for line in out.splitlines() if line.startswith("| model_free | pile |")]
+    assert len(table) == 1 and f"/ {len(rows)} |" in table[0]  # successes / attempts counts every CSV row
+    assert written == [] and RESULTS_SECTION == "clutter_bench"
