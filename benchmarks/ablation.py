@@ -226,10 +226,13 @@ def report(evals: dict[int, dict[int, dict]], args: argparse.Namespace) -> list[
     lines = [
         f"- budget: every row {args.steps} steps of `grasp-train` (batch 1, seed 0 unless listed), "
         f"`{args.config.relative_to(ROOT) if args.config.is_relative_to(ROOT) else args.config}` with the "
-        f"row's switches, data `{args.data}` (train split); 1 thread per run",
+        f"row's switches, data `{_shown(args.data)}` (train split, {_train_frames(args)} frames: "
+        f"{args.steps / _train_frames(args):.2f} epoch); 1 thread per run",
         f"- eval: views {args.anns} of every scene of {', '.join(splits)}; aux view uniform among the "
         f"scene's other views (seed {args.aux_seed}); AP in percent, SDF force-closure contacts",
         "- rows with two seeds show mean +- half the range",
+        "- predict and train times were taken while other rows trained and were scored on the same 2 cores "
+        "(load 5-6): compare them loosely",
         "",
         "| " + " | ".join(header) + " |",
         "|" + "---|" * len(header),
@@ -252,7 +255,12 @@ def report(evals: dict[int, dict[int, dict]], args: argparse.Namespace) -> list[
         cells.append(f"{np.mean([f['predict_s'] for f in frames]):.3f}")
         cells.append(f"{np.mean([e['train_wall_s'] for e in evals[row].values()]) / 60:.1f}")
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", *spread_statement(evals, splits), ""]
+    lines += ["", *spread_statement(evals, splits), "",
+              f"Limits: every row is the `cpu_small` network (4096-point clouds) after "
+              f"{args.steps} steps, far from converged (the shipped cross-view checkpoint, 6210 steps, scores "
+              "39.25 / 41.38 on the same splits); rows 2-6 have one seed; the data are 96 synthetic scenes "
+              "(procedural and YCB-like meshes, simulated D435 noise). Read the table as what each component "
+              "does early in training here, not as the paper's converged numbers.", ""]
     if FULL in evals:
         lines += fig4(evals, args)
     lines += elevation_plot(evals, args)
@@ -262,6 +270,17 @@ def report(evals: dict[int, dict[int, dict]], args: argparse.Namespace) -> list[
     lines.append(f"- spread: `python benchmarks/ablation.py train --row {BASELINE} --seed 1` and "
                  f"`... --row {FULL} --seed 1`; then `python benchmarks/ablation.py eval`")
     return lines
+
+
+def _shown(path: Path) -> str:
+    path = Path(path).resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
+def _train_frames(args: argparse.Namespace) -> int:
+    splits, _ = resolve_splits(args.splits, args.data)
+    reader = GraspNetReader(args.data)
+    return sum(len(reader.ann_ids(s)) for s in split_scenes("train", splits))
 
 
 def spread_statement(evals: dict[int, dict[int, dict]], splits: list[str]) -> list[str]:
@@ -312,9 +331,15 @@ def fig4(evals: dict[int, dict[int, dict]], args: argparse.Namespace) -> list[st
     plt.close(fig)
     low_text = (f"mean gain {gain_low.mean():+.2f} AP on those frames (median {np.median(gain_low):+.2f}, "
                 f"{np.mean(gain_low > 0) * 100:.0f} % improved)" if len(low) else "no such frame")
+    # A weaker baseline than the paper's puts nearly every frame below 40 AP; its hardest quarter is
+    # the closer analogue of the paper's corner views.
+    base_ap = np.array([base[k] for k in keys])
+    hard = base_ap <= np.quantile(base_ap, 0.25)
     return [f"Fig. 4 analogue (`{png.name}`): {len(low)} of {len(keys)} frames have baseline AP < {LOW_AP:.0f}; "
             f"{low_text}; over all frames the mean gain is {gain_all.mean():+.2f} AP "
-            f"(paper: 28.11 on such frames against 10.28 overall).", ""]
+            f"(paper: 28.11 on such frames against 10.28 overall).  On the baseline's hardest quarter "
+            f"({int(hard.sum())} frames, baseline AP <= {np.quantile(base_ap, 0.25):.1f}) the mean gain is "
+            f"{gain_all[hard].mean():+.2f} AP.", ""]
 
 
 def elevation_plot(evals: dict[int, dict[int, dict]], args: argparse.Namespace) -> list[str]:
