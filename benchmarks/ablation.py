@@ -230,6 +230,9 @@ def report(evals: dict[int, dict[int, dict]], args: argparse.Namespace) -> list[
         f"{args.steps / _train_frames(args):.2f} epoch); 1 thread per run",
         f"- eval: views {args.anns} of every scene of {', '.join(splits)}; aux view uniform among the "
         f"scene's other views (seed {args.aux_seed}); AP in percent, SDF force-closure contacts",
+        "- switches: rows 3-4 train with the aux view (for the self-supervised terms only) and infer from the "
+        "reference view alone; rows 5-7 are post-fusion; without CylReg the tokens carry Cartesian gripper-frame "
+        "xyz, without AltAtt each group is max-pooled over its tokens",
         "- rows with two seeds show mean +- half the range",
         "- predict and train times were taken while other rows trained and were scored on the same 2 cores "
         "(load 5-6): compare them loosely",
