@@ -18,6 +18,9 @@ objects.  Time per grasp by stage (capture, estimate, select+plan, execute; the 
 ``stage_time_s``) = the stage's total over all runs / all attempts.  The execute stage is the
 simulated grasp's wall time (the physics steps of the hand's motions, close and release).
 
+The report also lists every scene (layout and seed) with each row's grasps / attempts, as the
+paper's Table 3 does per scene.
+
 Outputs, in ``--out`` (default ``runs/clutter_bench``): ``attempts.csv`` (one row per grasp: layout,
 seed, round, estimator, cycle, score, outcome, stage times of its cycle) and ``clutter_bench.png``
 (GSR and DR bars with the spread); without ``--quick`` also the ``clutter_bench`` section of
@@ -251,7 +254,23 @@ def report_lines(runs: list[BenchRun], args: argparse.Namespace) -> list[str]:
         *(f"| {row} | " + " | ".join(f"{t[s]:.3f}" for s in STAGES) + f" | {sum(t.values()):.3f} |"
           for row, t in times.items()),
         "",
+        *scene_table(runs),
     ]
+    return lines
+
+
+def scene_table(runs: list[BenchRun]) -> list[str]:
+    """Per scene (the paper's Table 3 layout): objects at start and, per row, grasped / attempts."""
+    rows = list(dict.fromkeys(r.row for r in runs))
+    scenes: dict[tuple[str, int, int], dict[str, RunSummary]] = defaultdict(dict)
+    for r in runs:
+        scenes[(r.layout, r.seed, r.round)][r.row] = r.summary
+    lines = ["Per scene: objects grasped / attempts:", "",
+             "| scene | objects | " + " | ".join(rows) + " |", "|---|---|" + "---|" * len(rows)]
+    for (layout, seed, rnd), by_row in scenes.items():
+        objects = next(iter(by_row.values())).objects_at_start
+        cells = [f"{by_row[row].successes} / {by_row[row].attempts}" if row in by_row else "-" for row in rows]
+        lines.append(f"| {layout} {1000 * seed + rnd} | {objects} | " + " | ".join(cells) + " |")
     return lines
 
 

@@ -22,4 +22,6 @@ def test_quick_benchmark_writes_the_attempt_csv_and_the_chart_but_not_results(tm
     assert (tmp_path / "clutter_bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = [line for line in out.splitlines() if line.startswith("| model_free | pile |")]
     assert len(table) == 1 and f"/ {len(rows)} |" in table[0]  # successes / attempts counts every CSV row
+    successes = sum(r["outcome"] == "SUCCESS" for r in rows)
+    assert "| pile 0 | " in out and f"| {successes} / {len(rows)} |" in out  # the per-scene table
     assert written == [] and RESULTS_SECTION == "clutter_bench"
