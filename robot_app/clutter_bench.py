@@ -2,6 +2,7 @@
 
     clutter-bench                                   # 5 rounds x seeds 0-2, pile and packed, model-free
     clutter-bench --checkpoint runs/train/x/best.pt # adds a learned row per checkpoint
+    clutter-bench --checkpoint ... --aux-copy-control   # + each two-view row with aux = a copy of ref
     clutter-bench --quick --out /tmp/cb             # 1 round, 1 seed, pile only; no RESULTS.md
     make bench-clutter
 
@@ -17,6 +18,10 @@ grasp success rate GSR = successful grasps / attempts, declutter rate DR = succe
 objects.  Time per grasp by stage (capture, estimate, select+plan, execute; the run summary's
 ``stage_time_s``) = the stage's total over all runs / all attempts.  The execute stage is the
 simulated grasp's wall time (the physics steps of the hand's motions, close and release).
+
+The control row (``--aux-copy-control``): every learned row whose network uses the aux view runs
+again with the aux cloud replaced by a second copy of the reference view (``T_ref_aux`` = identity),
+so any gain of the cross-view row over it comes from the second view, not from the fusion network.
 
 The report also lists every scene (layout and seed) with each row's grasps / attempts, as the
 paper's Table 3 does per scene.
@@ -43,6 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
+from estimator.config import int_at_least
 from robot_app.app_config import AppConfig, EstimatorSpec, StopConfig, load_app_config
 from robot_app.backends.mock.physics import DEFAULT_PHYSICS_CONFIG
 from robot_app.clutter import STAGE_OF_STATE, RunSummary, State
@@ -65,6 +71,17 @@ VGN_STOP = StopConfig(max_attempts=3 * OBJECTS_PER_ROUND, max_consecutive_failur
 STAGES = ("capture", "estimate", "select_plan", "execute")
 CSV_FIELDS = ["layout", "seed", "round", "estimator", "cycle", "score", "width_m", "outcome",
               *(f"{s}_s" for s in STAGES)]
+
+
+class AuxCopy:
+    """The control: ``inner`` with the aux cloud replaced by a copy of the reference view."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.name = f"{inner.name}+aux_copy"
+
+    def predict(self, ref: np.ndarray, aux: np.ndarray | None = None, T_ref_aux: np.ndarray | None = None):
+        return self.inner.predict(ref, ref, np.eye(4))
 
 
 @dataclass
@@ -124,12 +141,16 @@ def bench_config(cfg: AppConfig, scene_file: Path, mock_seed: int, mount_error_m
 
 def run_benchmark(cfg: AppConfig, rows: dict[str, EstimatorSpec], layouts: list[str], seeds: list[int],
                   rounds: int, *, object_ids: list[int] | None = None, mount_error_m: float = 0.002,
-                  mount_error_deg: float = 0.5, log=print) -> list[BenchRun]:
+                  mount_error_deg: float = 0.5, aux_copy_control: bool = False, log=print) -> list[BenchRun]:
     """Clear ``rounds`` physics scenes per layout and seed with every row (module docstring)."""
     model = RobotModel.from_config(cfg.robot_config)
     library = ObjectLibrary()
     physics = load_physics_config(DEFAULT_PHYSICS_CONFIG)
     estimators = {name: make_estimator(spec, model.gripper) for name, spec in rows.items()}
+    if aux_copy_control:
+        estimators |= {f"{name}_aux_copy": AuxCopy(est) for name, est in list(estimators.items())
+                       if getattr(getattr(est, "config", None), "model", None) is not None
+                       and est.config.model.uses_aux_in_network}
     runs: list[BenchRun] = []
     tmp = Path(tempfile.mkdtemp(prefix="crossgrasp-clutter-bench-"))
     try:
@@ -288,13 +309,15 @@ def _write_results_section(lines: list[str], command: str) -> None:
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="clutter-bench", description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="app config (robot, observation, drop)")
-    parser.add_argument("--rounds", type=int, default=5, help="scenes per layout and seed")
+    parser.add_argument("--rounds", type=int_at_least(1), default=5, help="scenes per layout and seed")
     parser.add_argument("--seeds", default="0-2", help="e.g. 0-4 or 1,4,7")
     parser.add_argument("--layouts", default="pile,packed")
     parser.add_argument("--full", action="store_true", help="100 rounds x 5 seeds")
     parser.add_argument("--quick", action="store_true", help="1 round, 1 seed, pile only; no RESULTS.md")
     parser.add_argument("--checkpoint", type=Path, action="append", default=[],
                         help="add a learned row for this checkpoint (repeatable)")
+    parser.add_argument("--aux-copy-control", action="store_true",
+                        help="also run each two-view learned row with aux = a copy of the reference view")
     parser.add_argument("--objects", default=None, help="object ids to draw from (default: the novel split)")
     parser.add_argument("--mount-error-mm", type=float, default=2.0)
     parser.add_argument("--mount-error-deg", type=float, default=0.5)
@@ -317,7 +340,8 @@ def main(argv: list[str] | None = None) -> int:
     objects = None if args.objects is None else [int(i) for i in args.objects.split(",")]
     t0 = time.perf_counter()
     runs = run_benchmark(cfg, rows, args.layouts.split(","), _seeds(args.seeds), args.rounds, object_ids=objects,
-                         mount_error_m=1e-3 * args.mount_error_mm, mount_error_deg=args.mount_error_deg)
+                         mount_error_m=1e-3 * args.mount_error_mm, mount_error_deg=args.mount_error_deg,
+                         aux_copy_control=args.aux_copy_control)
     lines = report_lines(runs, args)
     lines.insert(2, f"- {time.perf_counter() - t0:.0f} s wall in all")
     write_csv(runs, args.out / "attempts.csv")

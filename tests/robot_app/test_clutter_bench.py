@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import csv
 
-from robot_app.clutter_bench import CSV_FIELDS, RESULTS_SECTION, main
+import numpy as np
+
+from robot_app.clutter_bench import CSV_FIELDS, RESULTS_SECTION, AuxCopy, main
 
 
 def test_quick_benchmark_writes_the_attempt_csv_and_the_chart_but_not_results(tmp_path, capsys, monkeypatch):
@@ -25,3 +27,20 @@ def test_quick_benchmark_writes_the_attempt_csv_and_the_chart_but_not_results(tm
     successes = sum(r["outcome"] == "SUCCESS" for r in rows)
     assert "| pile 0 | " in out and f"| {successes} / {len(rows)} |" in out  # the per-scene table
     assert written == [] and RESULTS_SECTION == "clutter_bench"
+
+
+def test_the_aux_copy_control_feeds_the_reference_view_twice():
+    class Recorder:
+        name = "learned"
+
+        def predict(self, ref, aux=None, T_ref_aux=None):
+            self.seen = (ref, aux, T_ref_aux)
+            return "grasps"
+
+    inner = Recorder()
+    control = AuxCopy(inner)
+    ref, aux = np.zeros((5, 3)), np.ones((7, 3))
+    T = np.diag([1.0, -1.0, -1.0, 1.0])
+    assert control.predict(ref, aux, T) == "grasps" and control.name == "learned+aux_copy"
+    assert inner.seen[0] is ref and inner.seen[1] is ref
+    np.testing.assert_array_equal(inner.seen[2], np.eye(4))
