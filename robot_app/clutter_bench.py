@@ -50,14 +50,13 @@ import numpy as np
 
 from estimator.config import int_at_least
 from robot_app.app_config import AppConfig, EstimatorSpec, StopConfig, load_app_config
-from robot_app.backends.mock.physics import DEFAULT_PHYSICS_CONFIG
 from robot_app.clutter import STAGE_OF_STATE, RunSummary, State
 from robot_app.estimators import make_estimator
 from robot_app.kinematics import RobotModel
 from robot_app.runlog import read_events
 from robot_app.session import open_session
 from sim.objects import ObjectLibrary
-from sim.physics import generate_physics_scene, load_physics_config
+from sim.physics import DEFAULT_PHYSICS_CONFIG, generate_physics_scene, load_physics_config
 from sim.scenes import SceneConfig
 
 __all__ = ["BenchRun", "main", "run_benchmark"]

@@ -20,12 +20,19 @@ Example:
 """
 
 from sim.physics.collision import convex_parts
-from sim.physics.config import DecompositionConfig, GraspSequenceConfig, PhysicsConfig, load_physics_config
+from sim.physics.config import (
+    DEFAULT_PHYSICS_CONFIG,
+    DecompositionConfig,
+    GraspSequenceConfig,
+    PhysicsConfig,
+    load_physics_config,
+)
 from sim.physics.model import BoxWalls
 from sim.physics.scenes import PhysicsSceneConfig, build_physics_scene, generate_physics_scene
 from sim.physics.world import GraspOutcome, GraspStatus, PhysicsWorld, StepStats
 
 __all__ = [
+    "DEFAULT_PHYSICS_CONFIG",
     "BoxWalls",
     "DecompositionConfig",
     "GraspOutcome",

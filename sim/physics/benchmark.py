@@ -19,7 +19,7 @@ import numpy as np
 from estimator.config import int_at_least
 from estimator.geometry import make_transform, transform_points
 from sim.objects import PROCEDURAL, ObjectLibrary, load_object_split
-from sim.physics.config import load_physics_config
+from sim.physics.config import DEFAULT_PHYSICS_CONFIG, load_physics_config
 from sim.physics.scenes import PhysicsSceneConfig, build_physics_scene
 from sim.physics.world import PhysicsWorld
 from sim.scenes import SceneConfig
@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--pool", choices=("procedural", "seen", "novel"), default="procedural",
                         help="object pool (YCB splits need a CoACD run per concave object the first time)")
-    parser.add_argument("--config", default="configs/world/physics.yaml")
+    parser.add_argument("--config", default=str(DEFAULT_PHYSICS_CONFIG))
     parser.add_argument("--steps", type=int_at_least(1), default=5000, help="steps timed for the rate")
     args = parser.parse_args(argv)
 

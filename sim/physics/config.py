@@ -12,7 +12,11 @@ from typing import Literal
 
 from estimator.config import check, load_config
 
-__all__ = ["DecompositionConfig", "GraspSequenceConfig", "PhysicsConfig", "load_physics_config"]
+__all__ = ["DEFAULT_PHYSICS_CONFIG", "DecompositionConfig", "GraspSequenceConfig", "PhysicsConfig",
+           "load_physics_config"]
+
+#: The repository's physics settings (the mock and the benchmarks use them unless told otherwise).
+DEFAULT_PHYSICS_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "world" / "physics.yaml"
 
 DEFAULT_CACHE_DIR = "~/.cache/crossgrasp/coacd"
 

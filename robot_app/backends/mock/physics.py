@@ -45,14 +45,12 @@ from robot_app.backends.base import GraspResult
 from robot_app.backends.mock.config import MockConfig
 from robot_app.kinematics import RobotModel
 from sim.objects import ObjectLibrary
-from sim.physics import PhysicsWorld, load_physics_config
+from sim.physics import DEFAULT_PHYSICS_CONFIG, PhysicsWorld, load_physics_config
 from sim.scenes import Scene
 from sim.world import World
 
-__all__ = ["DEFAULT_PHYSICS_CONFIG", "MAX_STEP_M", "MAX_STEP_RAD", "MockPhysics", "tcp_waypoints"]
+__all__ = ["MAX_STEP_M", "MAX_STEP_RAD", "MockPhysics", "tcp_waypoints"]
 
-#: The physics settings used when ``mock.physics_config`` is null.
-DEFAULT_PHYSICS_CONFIG = Path(__file__).resolve().parents[3] / "configs" / "world" / "physics.yaml"
 #: Waypoint spacing of the hand's path: position [m] and rotation [rad] (module docstring).
 MAX_STEP_M = 0.02
 MAX_STEP_RAD = 0.1
@@ -109,7 +107,7 @@ class MockPhysics:
                q: ArrayLike, footprint: Box, base_dir: Path | None = None) -> MockPhysics:
         """The physics world of ``scene`` on ``world``'s table, settled, with the open hand at the TCP of ``q``.
 
-        ``config.physics_config`` (null: :data:`DEFAULT_PHYSICS_CONFIG`) is resolved against
+        ``config.physics_config`` (null: :data:`sim.physics.DEFAULT_PHYSICS_CONFIG`) is resolved against
         ``base_dir`` like the mock's other paths; the friction draw is seeded by ``config.seed``.
         """
         path = resolve_path(config.physics_config, base_dir) if config.physics_config else DEFAULT_PHYSICS_CONFIG
