@@ -28,9 +28,13 @@ def depth_image_points(depth_m: ArrayLike, K: ArrayLike) -> NDArray[np.float64]:
     depth = np.asarray(depth_m, dtype=np.float64)
     if depth.ndim != 2:
         raise ValueError(f"depth_m must be an (H, W) image, got shape {depth.shape}")
-    K = _intrinsics(K)
     v, u = np.indices(depth.shape)
-    return np.stack([(u - K[0, 2]) * depth / K[0, 0], (v - K[1, 2]) * depth / K[1, 1], depth], axis=-1)
+    return _back_project(u, v, depth, _intrinsics(K))
+
+
+def _back_project(u: NDArray, v: NDArray, z: NDArray, K: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(..., 3) camera-frame points of pixels (u, v) at depth z (the formula of depth_image_points)."""
+    return np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=-1)
 
 
 def cloud_from_depth(
@@ -55,8 +59,10 @@ def cloud_from_depth(
         raise ValueError(f"depth_m must be an (H, W) image, got shape {depth.shape}")
     if not np.issubdtype(depth.dtype, np.floating):
         raise ValueError(f"depth_m must be float metres, got {depth.dtype} (millimetres? divide by 1000)")
+    K = _intrinsics(K)
     valid = np.isfinite(depth) & (depth > 0)
-    points = depth_image_points(np.where(valid, depth, 0.0), K)[valid]
+    v, u = np.nonzero(valid)  # only the measured pixels: this runs on every capture
+    points = _back_project(u, v, depth[valid].astype(np.float64), K)
     if workspace is not None:
         points = points[workspace.contains(points, T_box_camera)]
     return points
