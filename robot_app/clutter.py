@@ -403,8 +403,9 @@ class ClutterRemoval:
         try:
             with self._enter(State.INIT, estimator=self.estimator.name, objects_at_start=objects_at_start):
                 q_ref, q_aux, aux_offset = self._plan_observation_poses()
+                crop = self._crop_box()
                 self.log.event("observation_poses", q_ref=q_ref, q_aux=q_aux, aux_offset_m=aux_offset,
-                               crop_box_base_m=[self._crop_box().min_m, self._crop_box().max_m])
+                               crop_box_base_m=[crop.min_m, crop.max_m])
             with self._enter(State.HOME):
                 self._move_to(self.model.home_q)
             reason = None
