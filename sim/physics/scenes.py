@@ -7,11 +7,12 @@
   rotated object to fit inside the box), and the world runs until it rests
   (at most ``drop_rest_s``); then the walls go, the world settles, and objects outside the
   workspace are removed, settling and pruning again until nothing leaves.
-* packed: at most ``packed_attempts`` tries; each places the next object of the pool upright (its
-  most upright stable pose), at a random yaw and a random point of the workspace (inset by
-  ``packed_margin_m``), ``packed_lift_m`` above the table; if after one physics step it touches an
-  object already placed, the world goes back to its state before the try and the object is
-  dropped from the pool.  Then settle and prune.
+* packed: at most ``packed_attempts`` tries; each places the next object of the queue upright (its
+  most upright stable pose), at a random yaw and a random point where its footprint lies
+  ``packed_margin_m`` inside the workspace, ``packed_lift_m`` above the table; if after one physics
+  step it touches an object already placed, the world goes back to its state before the try and
+  the object goes to the back of the queue (VGN draws each try from the whole set).  Then settle
+  and prune.
 
 Object count, split and workspace come from :class:`sim.scenes.SceneConfig` (its layout-specific
 fields for the analytic generator are not used).  Unlike VGN the objects are not rescaled: a
@@ -27,14 +28,14 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from estimator.cell import Box
 from estimator.config import check
 from estimator.geometry import make_transform, rot_z
 from estimator.gripper import GripperConfig
-from sim.objects import ObjectLibrary, ObjectModel, ObjectSplit, load_object_split
+from sim.objects import ObjectLibrary, ObjectSplit, load_object_split
 from sim.physics.config import PhysicsConfig
 from sim.physics.model import BoxWalls
 from sim.physics.world import PhysicsWorld
@@ -62,9 +63,11 @@ class PhysicsSceneConfig:
         drop_rest_s: pile: longest wait for rest after each drop [s] (VGN: 1).
         settle_s: longest final settling [s].
         speed_tol_m_s: at rest = every object slower than this [m/s] (VGN: 0.01).
-        packed_attempts: packed: placement tries (VGN: 12).
-        packed_margin_m: packed: object centres stay this far inside the workspace edge [m]
-            (VGN: 0.08 of 0.3).
+        packed_attempts: packed: placement tries (VGN: 12 with its objects scaled by 0.7-0.9;
+            ours are full-size YCB meshes, so twice as many tries: 5-object rounds then hold 4.1
+            objects on average over seeds 0-9, against 3.2 with VGN's 12 tries and centre inset).
+        packed_margin_m: packed: object footprints stay this far inside the workspace edge [m]
+            (VGN keeps the centres 0.08 of 0.3 m inside, whatever the object's size).
         packed_lift_m: packed: gap below a placed object [m] (VGN: 0.002).
         workspace_height_m: objects above this (or below -0.05 m) are pruned [m].
     """
@@ -77,8 +80,8 @@ class PhysicsSceneConfig:
     drop_rest_s: float = 1.0
     settle_s: float = 3.0
     speed_tol_m_s: float = 0.01
-    packed_attempts: int = 12
-    packed_margin_m: float = 0.08
+    packed_attempts: int = 24
+    packed_margin_m: float = 0.02
     packed_lift_m: float = 0.002
     workspace_height_m: float = 0.3
 
@@ -96,10 +99,6 @@ class PhysicsSceneConfig:
         check(self.packed_margin_m >= 0, "packed_margin_m", f"must be >= 0, got {self.packed_margin_m}")
         check(self.packed_lift_m >= 0, "packed_lift_m", f"must be >= 0, got {self.packed_lift_m}")
         check(self.workspace_height_m > 0, "workspace_height_m", f"must be > 0, got {self.workspace_height_m}")
-
-
-def _lowest_z(model: ObjectModel, R: NDArray[np.float64]) -> float:
-    return float((model.simplified.vertices @ R.T)[:, 2].min())
 
 
 def _top_z(world: PhysicsWorld) -> float:
@@ -143,21 +142,25 @@ def _pile(world: PhysicsWorld, ids: list[int], scene: SceneConfig, config: Physi
 def _packed(world: PhysicsWorld, pool: list[int], count: int, scene: SceneConfig, config: PhysicsSceneConfig,
             rng: np.random.Generator) -> None:
     center, half = np.asarray(scene.workspace_center_m), 0.5 * np.asarray(scene.workspace_size_m)
-    inset = np.maximum(half - config.packed_margin_m, 0.0)
-    placed, remaining = 0, list(pool)
+    placed, queue = 0, list(pool)
     for _ in range(config.packed_attempts):
-        if placed == count or not remaining:
+        if placed == count or not queue:
             break
-        i = remaining.pop(0)
+        i = queue.pop(0)
         model = world.library.get(i)
         upright = model.stable_poses[int(np.argmax(model.stable_poses[:, 2, 2]))][:3, :3]
         R = rot_z(rng.uniform(-np.pi, np.pi)) @ upright
-        xy = center + rng.uniform(-inset, inset)
+        verts = model.simplified.vertices @ R.T
+        # the rotated footprint stays packed_margin_m inside the workspace edge
+        lo = center - half + config.packed_margin_m - verts[:, :2].min(axis=0)
+        hi = center + half - config.packed_margin_m - verts[:, :2].max(axis=0)
+        xy = np.where(lo <= hi, rng.uniform(np.minimum(lo, hi), np.maximum(lo, hi)), 0.5 * (lo + hi))
         state = world.save_state()
-        world.place_object(i, make_transform(R, (xy[0], xy[1], config.packed_lift_m - _lowest_z(model, R))))
+        world.place_object(i, make_transform(R, (xy[0], xy[1], config.packed_lift_m - float(verts[:, 2].min()))))
         world.step()
         if world.objects_touching(i):
             world.restore_state(state)
+            queue.append(i)  # VGN draws every attempt from the whole set: a rejected object may come back
         else:
             placed += 1
 

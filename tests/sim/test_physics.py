@@ -281,12 +281,17 @@ def test_pile_regenerates_identically_from_its_seed(library, config, pile):
 def test_packed_scene_is_upright_apart_and_reproducible(library, config):
     scene_config = SceneConfig(layout="packed", num_objects=4)
     scene, world = build_physics_scene(library, scene_config, seed=2, physics=config, object_ids=PILE_POOL)
+    margin = PhysicsSceneConfig().packed_margin_m
     assert 1 <= len(scene) <= 4
     for i, T in zip(scene.object_ids, scene.poses):
         upright = library.get(int(i)).stable_poses
         best = upright[int(np.argmax(upright[:, 2, 2]))]
         assert T[2, 2] == pytest.approx(best[2, 2], abs=0.02)  # still upright after settling
         assert world.objects_touching(int(i)) == set()
+        # the footprint was placed packed_margin_m inside the workspace; settling moves it little
+        xy = (library.get(int(i)).simplified.vertices @ T[:3, :3].T + T[:3, 3])[:, :2]
+        half = 0.5 * np.asarray(scene_config.workspace_size_m)
+        assert np.all(np.abs(xy - scene_config.workspace_center_m) <= half - margin + 0.005)
     again, _ = build_physics_scene(library, scene_config, seed=2, physics=config, object_ids=PILE_POOL)
     assert np.array_equal(again.poses, scene.poses)
 
