@@ -178,11 +178,14 @@ class ModelFreeEstimator:
         length = np.linalg.norm(normals, axis=1)
         ok = length > 1e-9
         normals, triples = normals[ok] / length[ok, None], triples[ok]
-        best = max(range(len(normals)), default=None,
-                   key=lambda i: np.count_nonzero(np.abs((points - triples[i, 0]) @ normals[i]) < tol))
         mask = np.zeros(len(points), dtype=bool)
-        if best is None:
+        if len(normals) == 0:
             return mask, np.array([0.0, 0.0, -1.0]), None
+        inliers = np.concatenate([  # per hypothesis, in chunks that bound the (h, N) distances
+            np.count_nonzero(np.abs(np.einsum("hnj,hj->hn", points[None] - triples[c:c + 16, None, 0],
+                                              normals[c:c + 16])) < tol, axis=1)
+            for c in range(0, len(normals), 16)])
+        best = int(np.argmax(inliers))  # the first of the best, as a sequential search would keep
         mask = np.abs((points - triples[best, 0]) @ normals[best]) < tol
         if mask.sum() <= 0.2 * len(points):
             return np.zeros(len(points), dtype=bool), np.array([0.0, 0.0, -1.0]), None
@@ -204,45 +207,78 @@ class ModelFreeEstimator:
         normal: the back of an object is never seen from two views on one side of it.
         """
         cfg = self.config
+        r = cfg.line_radius_m
         seeds = rng.choice(candidates, size=min(cfg.num_contacts, len(candidates)), replace=False)
         max_w = self.gripper.max_width_m - cfg.width_margin_m
-        cos_max = np.cos(np.deg2rad(cfg.max_normal_angle_deg))
-        sin_side = np.sin(np.deg2rad(cfg.max_side_tilt_deg))
         is_candidate = np.zeros(len(points), dtype=bool)
         is_candidate[candidates] = True
-        out = []
-        for i, near in zip(seeds, tree.query_ball_point(points[seeds], max_w)):
-            near = np.asarray(near)
-            near = near[is_candidate[near]]
-            d = points[near] - points[i]
-            u = -normals[i]  # closing direction from contact 0 into the object
-            s = d @ u
-            perp = np.linalg.norm(d - s[:, None] * u, axis=1)
-            ok = (s > cfg.min_width_m) & (perp < cfg.line_radius_m) & (normals[near] @ u > cos_max)
-            if ok.any():
-                # The nearest opposing surface along the line: the far side of the part the seed is on.
-                j = near[ok][np.argmin(s[ok])]
-                out.append((points[i], normals[i], points[j], normals[j], True))
-                continue
-            if abs(normals[i] @ up) > sin_side:
-                continue
-            u = u - (u @ up) * up
-            u /= np.linalg.norm(u)
-            s, v, lateral = d @ u, d @ up, d @ np.cross(u, up)
-            band = (np.abs(lateral) < cfg.line_radius_m) & (s > 0) & (v > -cfg.line_radius_m) & (v < max_w)
-            if np.count_nonzero(band) < 3:
-                continue
-            along = np.sort(s[band])
-            gaps = np.flatnonzero(np.diff(along) > cfg.max_gap_m)
-            if along[0] > cfg.max_gap_m:
-                continue  # nothing of the object next to the seed
-            extent = along[gaps[0]] if len(gaps) else along[-1]
-            if cfg.min_width_m < extent < max_w:
-                out.append((points[i], normals[i], points[i] + extent * u, u, False))
-        if not out:
+        u = -normals[seeds]  # closing directions from contact 0 into the object
+        # Candidate points within line_radius_m of each seed's closing line, min_width_m..max_w along
+        # it: balls of radius r * sqrt(1.25) every r along the line cover that cylinder.
+        along = np.arange(cfg.min_width_m, max_w + r, r)
+        centres = points[seeds][:, None, :] + along[None, :, None] * u[:, None, :]
+        owner, near = _pairs_within(tree, centres, np.sqrt(1.25) * r, is_candidate)
+        d = points[near] - points[seeds][owner]
+        s = _rowdot(d, u[owner])
+        perp = np.linalg.norm(d - s[:, None] * u[owner], axis=1)
+        ok = ((s > cfg.min_width_m) & (perp < r) & (_rowdot(d, d) <= max_w**2)
+              & (_rowdot(normals[near], u[owner]) > np.cos(np.deg2rad(cfg.max_normal_angle_deg))))
+        # The nearest opposing surface along the line: the far side of the part the seed is on.
+        first = _first_per_group(owner[ok], s[ok], len(seeds))
+        far = np.where(first >= 0, near[ok][np.maximum(first, 0)] if ok.any() else -1, -1)
+        extent, u_side = self._inferred_extent(points, seeds, u, normals[seeds], up, tree, is_candidate, far >= 0)
+        rows = np.flatnonzero((far >= 0) | np.isfinite(extent))
+        if len(rows) == 0:
             return None
-        p0, n0, p1, n1, observed = (np.asarray(col) for col in zip(*out))
-        return p0, n0, p1, n1, observed
+        is_obs = far[rows] >= 0
+        p0, n0 = points[seeds[rows]], normals[seeds[rows]]
+        p1 = np.where(is_obs[:, None], points[np.maximum(far[rows], 0)],
+                      p0 + np.nan_to_num(extent[rows], posinf=0.0)[:, None] * u_side[rows])
+        n1 = np.where(is_obs[:, None], normals[np.maximum(far[rows], 0)], u_side[rows])
+        return p0, n0, p1, n1, is_obs
+
+    def _inferred_extent(self, points, seeds, u, seed_normals, up, tree, is_candidate, has_pair):
+        """Per seed, the inferred contact distance along the horizontal closing line (inf where none)
+        and that line's direction (S, 3).
+
+        Only seeds without an observed pair on a side face (normal within ``max_side_tilt_deg`` of
+        horizontal) qualify.  The far contact is where the object's visible top, seen in the vertical
+        band (``line_radius_m`` either side of the line, from ``line_radius_m`` below the seed up to
+        ``max_w`` above it, within ``max_w`` of it), first has a gap wider than ``max_gap_m``.
+        """
+        cfg = self.config
+        r = cfg.line_radius_m
+        max_w = self.gripper.max_width_m - cfg.width_margin_m
+        extent = np.full(len(u), np.inf)
+        u_side = u - (u @ up)[:, None] * up
+        side = np.flatnonzero(~has_pair & (np.abs(seed_normals @ up) <= np.sin(np.deg2rad(cfg.max_side_tilt_deg))))
+        u_side[side] /= np.linalg.norm(u_side[side], axis=1, keepdims=True)
+        # Balls of radius r * sqrt(3) on a 2r grid in the band's mid-plane cover the band.
+        a, b = np.meshgrid(np.arange(r, max_w + 2 * r, 2 * r), np.arange(0.0, max_w + 2 * r, 2 * r), indexing="ij")
+        grid = a.reshape(-1, 1, 1) * u_side[side][None] + b.reshape(-1, 1, 1) * up  # (G, S', 3)
+        centres = points[seeds[side]][:, None, :] + grid.transpose(1, 0, 2)
+        local, near = _pairs_within(tree, centres, np.sqrt(3.0) * r, is_candidate)
+        owner = side[local]
+        d = points[near] - points[seeds][owner]
+        uh = u_side[owner]
+        along, v = _rowdot(d, uh), d @ up
+        lateral = _rowdot(d, np.cross(uh, up))
+        band = ((np.abs(lateral) < r) & (along > 0) & (v > -r) & (v < max_w) & (_rowdot(d, d) <= max_w**2))
+        owner, along = owner[band], along[band]
+        order = np.lexsort((along, owner))
+        owner, along = owner[order], along[order]
+        groups, start, count = np.unique(owner, return_index=True, return_counts=True)
+        end = start + count  # one past each seed's last band point, ``along`` ascending within
+        # each seed's first gap (a gap position k: along[k + 1] - along[k] > max_gap_m, same seed)
+        gap = np.zeros(len(along), dtype=bool)
+        gap[:-1] = (np.diff(along) > cfg.max_gap_m) & (owner[1:] == owner[:-1])
+        gaps = np.append(np.flatnonzero(gap), len(along))  # sentinel: no gap
+        first_gap = gaps[np.searchsorted(gaps, start)]
+        value = along[np.where(first_gap < end, first_gap, end - 1)]
+        # nothing of the object next to the seed, or too few points to tell
+        valid = (count >= 3) & (along[start] <= cfg.max_gap_m) & (value > cfg.min_width_m) & (value < max_w)
+        extent[groups[valid]] = value[valid]
+        return extent, u_side
 
     def _grasps(self, points, tree, up, table_offset, p0, n0, p1, n1, observed) -> GraspSet:
         cfg, g = self.config, self.gripper
@@ -307,3 +343,33 @@ class ModelFreeEstimator:
         grasps = GraspSet.create(score=score, width=open_w[keep], rotation=R[keep], translation=t[keep],
                                  depth=depth[keep], height=g.height_m)
         return grasps.nms().top_k(cfg.max_grasps)
+
+
+def _rowdot(a: NDArray, b: NDArray) -> NDArray[np.float64]:
+    """(N,) row-wise dot products of (N, 3) arrays."""
+    return np.einsum("ij,ij->i", a, b)
+
+
+def _pairs_within(tree: cKDTree, centres: NDArray, radius: float,
+                  keep: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(owner, point) index pairs, each once, of the ``tree`` points within ``radius`` of any of the
+    (S, K, 3) ``centres`` of owner s, restricted to the points where ``keep`` is true; grouped by
+    owner, points ascending."""
+    S, K = centres.shape[:2]
+    if S == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    hits = cKDTree(centres.reshape(-1, 3)).sparse_distance_matrix(tree, radius, output_type="ndarray")
+    owner, point = hits["i"].astype(np.int64) // K, hits["j"].astype(np.int64)
+    mine = keep[point]
+    key = np.unique(owner[mine] * len(keep) + point[mine])
+    return key // len(keep), key % len(keep)
+
+
+def _first_per_group(group: NDArray[np.int64], key: NDArray, n: int) -> NDArray[np.int64]:
+    """(n,) per group id in [0, n), the position in ``group`` of its smallest ``key`` (the first such
+    in order on ties), or -1 for a group without members."""
+    out = np.full(n, -1, dtype=np.int64)
+    order = np.lexsort((key, group))
+    ids, first = np.unique(group[order], return_index=True)
+    out[ids] = order[first]
+    return out

@@ -84,15 +84,20 @@ def sample_points(points: NDArray, num_points: int, rng: np.random.Generator) ->
     return points[index]
 
 
+def _voxel_keys(points: NDArray, voxel_m: float) -> NDArray[np.int64]:
+    """(N,) one int64 per voxel of side ``voxel_m`` of ``points`` (N >= 1, 3), ordered as the voxels'
+    (x, y, z) indices: a 1-D ``np.unique`` is ~10x faster than ``axis=0`` on rows."""
+    cells = np.floor(points / voxel_m).astype(np.int64)
+    cells -= cells.min(axis=0)
+    extent = cells.max(axis=0) + 1
+    return (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
+
+
 def voxel_downsample(points: NDArray, voxel_size_m: float) -> NDArray[np.float64]:
     """(P, 3) centroids of the occupied voxels of ``points`` (N, 3)."""
     if len(points) == 0:
         return np.zeros((0, 3))
-    cells = np.floor(points / voxel_size_m).astype(np.int64)
-    cells -= cells.min(axis=0)
-    extent = cells.max(axis=0) + 1
-    keys = (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]  # 1-D keys: much faster than axis=0
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    _, inverse, counts = np.unique(_voxel_keys(points, voxel_size_m), return_inverse=True, return_counts=True)
     sums = np.stack([np.bincount(inverse, weights=points[:, i], minlength=len(counts)) for i in range(3)], axis=1)
     return sums / counts[:, None]
 
@@ -102,5 +107,5 @@ def voxel_first_indices(points: ArrayLike, voxel_m: float) -> NDArray[np.int64]:
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(p) == 0:
         return np.zeros(0, dtype=np.int64)
-    _, first = np.unique(np.floor(p / voxel_m).astype(np.int64), axis=0, return_index=True)
+    _, first = np.unique(_voxel_keys(p, voxel_m), return_index=True)
     return np.sort(first)

@@ -64,3 +64,55 @@ def test_no_objects_or_bad_input(scene):
     assert len(est.predict(np.zeros((0, 3)))) == 0
     with pytest.raises(ValueError, match="T_ref_aux"):
         est.predict(ref, aux)
+
+
+def _contact_pairs_one_seed_at_a_time(est, points, normals, candidates, up, tree, rng):
+    """The contact search written plainly (each seed's whole max-width ball): the oracle."""
+    cfg = est.config
+    max_w = GRIPPER.max_width_m - cfg.width_margin_m
+    seeds = rng.choice(candidates, size=min(cfg.num_contacts, len(candidates)), replace=False)
+    is_candidate = np.zeros(len(points), dtype=bool)
+    is_candidate[candidates] = True
+    out = []
+    for i in seeds:
+        near = np.asarray(tree.query_ball_point(points[i], max_w))
+        near = near[is_candidate[near]]
+        d, u = points[near] - points[i], -normals[i]
+        s = d @ u
+        ok = ((s > cfg.min_width_m) & (np.linalg.norm(d - s[:, None] * u, axis=1) < cfg.line_radius_m)
+              & (normals[near] @ u > np.cos(np.deg2rad(cfg.max_normal_angle_deg))))
+        if ok.any():
+            j = near[ok][np.argmin(s[ok])]
+            out.append((points[i], points[j], True))
+            continue
+        if abs(normals[i] @ up) > np.sin(np.deg2rad(cfg.max_side_tilt_deg)):
+            continue
+        u = u - (u @ up) * up
+        u /= np.linalg.norm(u)
+        s, v, lateral = d @ u, d @ up, d @ np.cross(u, up)
+        band = (np.abs(lateral) < cfg.line_radius_m) & (s > 0) & (v > -cfg.line_radius_m) & (v < max_w)
+        along = np.sort(s[band])
+        if len(along) < 3 or along[0] > cfg.max_gap_m:
+            continue
+        gaps = np.flatnonzero(np.diff(along) > cfg.max_gap_m)
+        extent = along[gaps[0]] if len(gaps) else along[-1]
+        if cfg.min_width_m < extent < max_w:
+            out.append((points[i], points[i] + extent * u, False))
+    return [np.asarray(col) for col in zip(*out)]
+
+
+def test_contact_search_finds_what_a_per_seed_search_finds(scene):
+    from scipy.spatial import cKDTree
+
+    _, _, ref, aux, T_ref_aux = scene
+    est = ModelFreeEstimator(GRIPPER)
+    views = [(ref, np.zeros(3)), (transform_points(T_ref_aux, aux), T_ref_aux[:3, 3])]
+    points, normals, table, up, _ = est._fuse(views)
+    candidates, tree = np.flatnonzero(~table), cKDTree(points)
+    p0, _, p1, _, observed = est._contact_pairs(points, normals, candidates, up, tree, np.random.default_rng(0))
+    q0, q1, q_observed = _contact_pairs_one_seed_at_a_time(est, points, normals, candidates, up, tree,
+                                                           np.random.default_rng(0))
+    assert observed.sum() > 10 and (~observed).sum() > 10  # both kinds of pair occur here
+    np.testing.assert_array_equal(observed, q_observed)
+    np.testing.assert_allclose(p0, q0, atol=1e-12)
+    np.testing.assert_allclose(p1, q1, atol=1e-12)
