@@ -52,7 +52,7 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="crossgrasp-bench-"))
     t0 = time.perf_counter()
     for seed in seed_list(args.seeds):
-        with open_session(cfg, run_dir=tmp / f"seed_{seed}", seed=seed) as session:
+        with open_session(cfg, run_dir=tmp / f"seed_{seed}", seed=seed, report=False) as session:
             s = session.run()
         rows.append(f"| {seed} | {s.objects_at_start} | {s.successes} | {s.attempts} | {s.stop_reason} |")
         print(rows[-1], flush=True)

@@ -166,7 +166,7 @@ def run_benchmark(cfg: AppConfig, rows: dict[str, EstimatorSpec], layouts: list[
                     for name, estimator in estimators.items():
                         run_cfg = bench_config(cfg, scene_file, scene_seed, mount_error_m, mount_error_deg)
                         run_dir = tmp / f"{name}_{layout}_{scene_seed}"
-                        with open_session(run_cfg, run_dir=run_dir, estimator=estimator) as session:
+                        with open_session(run_cfg, run_dir=run_dir, estimator=estimator, report=False) as session:
                             summary = session.run()
                             stats = session.devices.mock_world.physics.physics.stats()
                         run = BenchRun(name, layout, seed, r, summary, physics_steps=stats.steps,

@@ -40,6 +40,7 @@ class Session:
     runlog: RunLog
     app: ClutterRemoval
     _stack: contextlib.ExitStack
+    report: bool = True
     report_path: Path | None = None
     report_error: str | None = None
 
@@ -57,6 +58,8 @@ class Session:
             self._stack.close()
         finally:
             self.runlog.close()
+            if not self.report:
+                return
             try:
                 self.report_path = write_report(self.runlog.run_dir)
             except Exception as exc:  # noqa: BLE001 - a broken report must not hide the run's own outcome
@@ -67,11 +70,12 @@ class Session:
 
 def open_session(cfg: AppConfig, *, run_dir: Path | None = None, seed: int | None = None,
                  on_cycle: Callable[[dict], None] | None = None, estimator: GraspPredictor | None = None,
-                 devices: Devices | None = None) -> Session:
+                 devices: Devices | None = None, report: bool = True) -> Session:
     """Build and connect everything for ``cfg``; on any failure, release what was opened.
 
     ``estimator`` and ``devices`` replace the ones the config names (scripted estimators, other
-    device combinations in tests).
+    device combinations in tests); ``report=False`` skips ``report.html`` (benchmarks that read
+    only the event log).
     """
     model = RobotModel.from_config(cfg.robot_config)
     estimator = estimator or make_estimator(cfg.estimator, model.gripper)
@@ -90,4 +94,4 @@ def open_session(cfg: AppConfig, *, run_dir: Path | None = None, seed: int | Non
         stack.close()
         runlog.close()
         raise
-    return Session(cfg, model, devices, runlog, app, stack)
+    return Session(cfg, model, devices, runlog, app, stack, report)

@@ -62,6 +62,14 @@ def test_empty_table_is_done_at_once(tmp_path):
     assert summary.attempts == 0 and estimator.calls == 0
 
 
+def test_a_benchmark_session_can_skip_the_report(tmp_path):
+    cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"))
+    with open_session(cfg, run_dir=tmp_path / "run", estimator=TopObjectEstimator(), report=False) as session:
+        assert session.run().successes == 1
+    assert session.report_path is None and session.report_error is None
+    assert (tmp_path / "run" / "events.jsonl").exists() and not (tmp_path / "run" / "report.html").exists()
+
+
 def test_unreachable_best_grasp_falls_through_to_the_next_candidate(tmp_path):
     # Camera y is base -x in the reference view: this grasp lies on the table 1.05 m in front of the
     # robot, beyond the CR5's 0.9 m reach; a wide workspace margin lets it through selection.
