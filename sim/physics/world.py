@@ -464,6 +464,18 @@ class PhysicsWorld:
         """Ids of the objects that touch either finger pad."""
         return {int(i) for i in self._geom_object[self._touching(self._finger_geoms)] if i >= 0}
 
+    def grip_status(self) -> tuple[GraspStatus, set[int]]:
+        """VGN's verdict on the grip now, and the objects the fingers touch: SUCCESS when they touch
+        exactly one object and the opening is above ``min_opening_fraction`` of the maximum."""
+        held = self.fingers_in_contact()
+        if not held:
+            return GraspStatus.NOTHING_HELD, held
+        if len(held) > 1:
+            return GraspStatus.SEVERAL_OBJECTS, held
+        if self.opening_m() <= self.config.grasp.min_opening_fraction * self.gripper.max_width_m:
+            return GraspStatus.CLOSED, held
+        return GraspStatus.SUCCESS, held
+
     def hand_in_contact(self) -> bool:
         """True if palm or fingers touch anything (object, table or wall)."""
         return len(self._touching(self._hand_geoms)) > 0
@@ -521,11 +533,5 @@ class PhysicsWorld:
         side = np.arccos(np.clip(-approach[2], -1.0, 1.0)) > cfg.side_grasp_angle_rad
         T_lift[:3, 3] += cfg.lift_m * (np.array([0.0, 0.0, 1.0]) if side else -approach)
         self.move_tcp(T_lift, cfg.lift_m / cfg.lift_speed_m_s)
-        held = self.fingers_in_contact()
-        if not held:
-            return outcome(GraspStatus.NOTHING_HELD)
-        if len(held) > 1:
-            return outcome(GraspStatus.SEVERAL_OBJECTS)
-        if self.opening_m() <= cfg.min_opening_fraction * self.gripper.max_width_m:
-            return outcome(GraspStatus.CLOSED)
-        return outcome(GraspStatus.SUCCESS, held.pop())
+        status, held = self.grip_status()
+        return outcome(status, held.pop() if status is GraspStatus.SUCCESS else None)

@@ -6,9 +6,10 @@ physics state with the usual noise model.  The mock devices call it instead of t
 
 * ``MockRobot.execute`` -> :meth:`MockPhysics.follow`: the hand is driven along the TCP of the
   executed joint samples (below);
-* ``MockGripper.close`` -> :meth:`MockPhysics.close`: the fingers close under the force limit; the
-  grasp holds by VGN's rule (a finger touches an object and the opening is above
-  ``grasp.min_opening_fraction`` of the maximum);
+* ``MockGripper.close`` -> :meth:`MockPhysics.close`: the fingers close under the force limit; an
+  object is detected by VGN's rule (:meth:`sim.physics.PhysicsWorld.grip_status`: a finger touches
+  an object and the opening is above ``grasp.min_opening_fraction`` of the maximum), also when
+  the fingers hold two objects;
 * ``MockGripper.open`` -> :meth:`MockPhysics.open`: the fingers open, the physics settles, and
   every object that ended outside the cell's workspace footprint leaves the world (the drop at the
   place pose, and VGN's pruning of objects pushed off the workspace);
@@ -45,7 +46,7 @@ from robot_app.backends.base import GraspResult
 from robot_app.backends.mock.config import MockConfig
 from robot_app.kinematics import RobotModel
 from sim.objects import ObjectLibrary
-from sim.physics import DEFAULT_PHYSICS_CONFIG, PhysicsWorld, load_physics_config
+from sim.physics import DEFAULT_PHYSICS_CONFIG, GraspStatus, PhysicsWorld, load_physics_config
 from sim.scenes import Scene
 from sim.world import World
 
@@ -145,9 +146,10 @@ class MockPhysics:
         """Close under the force limit; held by VGN's rule (module docstring)."""
         self.physics.close(self.physics.config.grasp.close_duration_s)
         self.sync()
-        opening = self.physics.opening_m()
-        limit = self.physics.config.grasp.min_opening_fraction * self.model.gripper.max_width_m
-        return GraspResult(opening, bool(self.physics.fingers_in_contact()) and opening > limit)
+        # A real gripper senses a stalled close, not how many objects stall it: two held objects
+        # are a detection too (the app's VERIFY and the drop decide what the attempt achieved).
+        status, _ = self.physics.grip_status()
+        return GraspResult(self.physics.opening_m(), status in (GraspStatus.SUCCESS, GraspStatus.SEVERAL_OBJECTS))
 
     def open(self, width_m: float | None = None) -> list[int]:
         """Open to ``width_m`` (default the maximum), settle, and remove what lies outside the footprint.
