@@ -52,6 +52,9 @@ class SegmentationConfig:
         check(self.crop_below_m >= 0, "crop_below_m", "must be >= 0")
 
 
+AUX_CHOICES = ("first_reachable", "occlusion")
+
+
 @dataclass(frozen=True)
 class ObservationConfig:
     """Camera poses for the two views.
@@ -62,6 +65,11 @@ class ObservationConfig:
             tried in order until one is reachable; each looks at the centre.
         image_up_base: base direction that appears "up" in the reference image.
         use_aux: false runs single-view (the estimator then gets no auxiliary cloud).
+        aux_choice: ``first_reachable`` uses the first reachable offset every cycle (the paper's
+            fixed aux pose); ``occlusion`` plans every reachable offset once and, each cycle after
+            the reference capture, moves to the one that would see most of the reference view's
+            occluded workspace volume (``robot_app.aux_view``).
+        aux_choice_voxel_m: cube side of that occlusion test [m].
     """
 
     ref_height_m: float = 0.6
@@ -70,8 +78,13 @@ class ObservationConfig:
     )
     image_up_base: tuple[float, float, float] = (1.0, 0.0, 0.0)
     use_aux: bool = True
+    aux_choice: str = "first_reachable"
+    aux_choice_voxel_m: float = 0.01
 
     def __post_init__(self) -> None:
+        check(self.aux_choice in AUX_CHOICES, "aux_choice", f"must be one of {list(AUX_CHOICES)}, got {self.aux_choice!r}")
+        check(0.002 <= self.aux_choice_voxel_m <= 0.05, "aux_choice_voxel_m",
+              f"must be in [0.002, 0.05] m, got {self.aux_choice_voxel_m}")
         check(0.2 <= self.ref_height_m <= 1.0, "ref_height_m", f"must be in [0.2, 1.0] m, got {self.ref_height_m}")
         check(not self.use_aux or len(self.aux_offsets_m) > 0, "aux_offsets_m", "needs at least one candidate")
         for i, off in enumerate(self.aux_offsets_m):

@@ -38,6 +38,7 @@ from estimator.geometry import look_at, transform_points
 from estimator.grasp import GraspSet
 from estimator.pointcloud import cloud_from_depth, voxel_first_indices
 from robot_app.app_config import AppConfig, ObservationConfig
+from robot_app.aux_view import occluded_seen
 from robot_app.backends.base import BackendError, Camera, Gripper, RGBDFrame
 from robot_app.kinematics import RobotModel
 from robot_app.planning import GraspPlan, PlanFailure, plan_grasp, plan_joint_move
@@ -47,7 +48,7 @@ from robot_app.selection import CandidateRejection, select_candidates
 from robot_app.signals import OperatorStop, hold
 
 __all__ = ["AttemptOutcome", "ClutterRemoval", "GraspPredictor", "ObservationUnreachable", "RunSummary", "State",
-           "StopReason", "plan_observation_poses"]
+           "ObservationPoses", "StopReason", "plan_observation_poses"]
 
 log = logging.getLogger(__name__)
 
@@ -144,13 +145,28 @@ class ObservationUnreachable(ValueError):
     """An observation pose has no IK solution; the message names the config keys to check."""
 
 
+@dataclass(frozen=True)
+class ObservationPoses:
+    """Where the camera looks from: the reference view and the auxiliary candidates to use.
+
+    Attributes:
+        q_ref: (6,) joints of the reference view [rad].
+        aux: (offset [m], joints [rad]) of the reachable aux candidates, in config order: one with
+            ``aux_choice: first_reachable``, all reachable ones with ``occlusion``; empty without
+            ``use_aux``.
+    """
+
+    q_ref: NDArray[np.float64]
+    aux: list[tuple[NDArray[np.float64], NDArray[np.float64]]]
+
+
 def plan_observation_poses(
     observation: ObservationConfig, model: RobotModel,
     on_aux_unreachable: Callable[[tuple[float, float, float]], None] | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64] | None, NDArray[np.float64] | None]:
-    """(q_ref, q_aux, aux offset used) [rad, rad, m]: the reference camera ``ref_height_m`` above the
-    cell's workspace centre looking down, and the first reachable ``aux_offsets_m`` view looking at the
-    centre (None, None without ``use_aux``); ``on_aux_unreachable`` hears every offset skipped.
+) -> ObservationPoses:
+    """The reference camera ``ref_height_m`` above the cell's workspace centre looking down, and the
+    reachable ``aux_offsets_m`` views looking at the centre (the first one only unless
+    ``aux_choice`` is ``occlusion``); ``on_aux_unreachable`` hears every offset skipped.
 
     Raises:
         ObservationUnreachable: the reference pose, or every aux candidate, is unreachable.
@@ -161,15 +177,20 @@ def plan_observation_poses(
     if not ref.success:
         raise ObservationUnreachable("reference observation pose is unreachable: check the cell's "
                                      "table_origin_base_m and observation.ref_height_m")
+    aux: list[tuple[NDArray, NDArray]] = []
     if not observation.use_aux:
-        return ref.q, None, None
+        return ObservationPoses(ref.q, aux)
     for offset in observation.aux_offsets_m:
-        aux = model.ik(look_at(centre + np.asarray(offset), centre, up), ref.q, frame="camera")
-        if aux.success:
-            return ref.q, aux.q, np.asarray(offset)
-        if on_aux_unreachable is not None:
+        solution = model.ik(look_at(centre + np.asarray(offset), centre, up), ref.q, frame="camera")
+        if solution.success:
+            aux.append((np.asarray(offset, dtype=np.float64), solution.q))
+            if observation.aux_choice == "first_reachable":
+                break
+        elif on_aux_unreachable is not None:
             on_aux_unreachable(offset)
-    raise ObservationUnreachable("no auxiliary observation pose is reachable: check observation.aux_offsets_m")
+    if not aux:
+        raise ObservationUnreachable("no auxiliary observation pose is reachable: check observation.aux_offsets_m")
+    return ObservationPoses(ref.q, aux)
 
 
 @dataclass
@@ -240,8 +261,8 @@ class ClutterRemoval:
         self.robot.execute(traj)
 
     # -- observation poses -----------------------------------------------------------------
-    def _plan_observation_poses(self) -> tuple[NDArray, NDArray | None, NDArray | None]:
-        """(q_ref, q_aux, aux offset used); an unreachable pose is a fault."""
+    def _plan_observation_poses(self) -> ObservationPoses:
+        """The observation poses; an unreachable pose is a fault."""
         try:
             return plan_observation_poses(self.cfg.observation, self.model,
                                           lambda offset: self.log.event("aux_pose_unreachable", offset_m=list(offset)))
@@ -280,15 +301,28 @@ class ClutterRemoval:
         return ref_cam, aux_cam, T_ref_aux, np.concatenate([ref_base, aux_base]), objects
 
     # -- one cycle -------------------------------------------------------------------------
-    def _observe(self, q_ref: NDArray, q_aux: NDArray | None) -> _Views:
+    def _choose_aux(self, poses: ObservationPoses, ref: RGBDFrame, T_base_ref: NDArray) -> NDArray:
+        """The joints of the aux candidate that sees most of the reference view's occluded volume
+        (``robot_app.aux_view``; ties: the first in config order)."""
+        if len(poses.aux) == 1:
+            return poses.aux[0][1]
+        seen = occluded_seen(ref.depth_m, ref.intrinsics.K, T_base_ref, self.model.cell.workspace_base(),
+                             [self.model.fk(q, "camera") for _, q in poses.aux],
+                             self.cfg.observation.aux_choice_voxel_m)
+        best = int(np.argmax(seen))
+        self.log.event("aux_choice", cycle=self._n.cycles, offsets_m=[offset for offset, _ in poses.aux],
+                       occluded_seen=seen, chosen=best)
+        return poses.aux[best][1]
+
+    def _observe(self, poses: ObservationPoses) -> _Views:
         with self._enter(State.MOVE_REF):
-            self._move_to(q_ref)
+            self._move_to(poses.q_ref)
         with self._enter(State.CAPTURE_REF):
             ref, q_ref_meas, T_base_ref = self._capture("ref")
         aux = T_base_aux = q_aux_meas = None
-        if q_aux is not None:
+        if poses.aux:
             with self._enter(State.MOVE_AUX):
-                self._move_to(q_aux)
+                self._move_to(self._choose_aux(poses, ref, T_base_ref))
             with self._enter(State.CAPTURE_AUX):
                 aux, q_aux_meas, T_base_aux = self._capture("aux")
         return _Views(ref, aux, T_base_ref, T_base_aux, q_ref_meas, q_aux_meas)
@@ -344,10 +378,10 @@ class ClutterRemoval:
             self.gripper.open()
         return AttemptOutcome.SUCCESS if held else AttemptOutcome.SLIPPED
 
-    def _cycle(self, q_ref: NDArray, q_aux: NDArray | None) -> StopReason | None:
+    def _cycle(self, poses: ObservationPoses) -> StopReason | None:
         """One estimation-execution cycle; returns a stop reason or None to go on."""
         n = self._n
-        views = self._observe(q_ref, q_aux)
+        views = self._observe(poses)
         with self._enter(State.ESTIMATE):
             ref_cloud, aux_cloud, T_ref_aux, scene_base, objects_base = self._clouds(views)
             if len(objects_base) < self.cfg.segmentation.min_object_points:
@@ -402,15 +436,16 @@ class ClutterRemoval:
         stop: OperatorStop | None = None
         try:
             with self._enter(State.INIT, estimator=self.estimator.name, objects_at_start=objects_at_start):
-                q_ref, q_aux, aux_offset = self._plan_observation_poses()
+                poses = self._plan_observation_poses()
                 crop = self._crop_box()
-                self.log.event("observation_poses", q_ref=q_ref, q_aux=q_aux, aux_offset_m=aux_offset,
-                               crop_box_base_m=[crop.min_m, crop.max_m])
+                self.log.event("observation_poses", q_ref=poses.q_ref, q_aux=[q for _, q in poses.aux],
+                               aux_offset_m=[offset for offset, _ in poses.aux],
+                               aux_choice=self.cfg.observation.aux_choice, crop_box_base_m=[crop.min_m, crop.max_m])
             with self._enter(State.HOME):
                 self._move_to(self.model.home_q)
             reason = None
             while reason is None:
-                reason = self._cycle(q_ref, q_aux)
+                reason = self._cycle(poses)
                 self._n.cycles += 1
         except (BackendError, SafetyViolation, _Fault) as exc:
             hold()

@@ -350,11 +350,13 @@ def _check_motion(robot: DobotCR5Robot, model: RobotModel, cfg: AppConfig,
                   confirm: Callable[[str], bool]) -> CheckResult:
     try:
         check_speed_factor(robot.config.speed_factor_percent, cfg.safety)
-        q_ref, q_aux, _ = plan_observation_poses(dataclasses.replace(cfg.observation, use_aux=True), model)
+        poses = plan_observation_poses(dataclasses.replace(cfg.observation, use_aux=True), model)
     except (SafetyViolation, ObservationUnreachable) as exc:
         return CheckResult("motion", Status.FAIL, str(exc))
     q_start = robot.joint_positions()
-    goals = [("home", model.home_q), ("reference view", q_ref), ("auxiliary view", q_aux), ("home", model.home_q),
+    goals = [("home", model.home_q), ("reference view", poses.q_ref),
+             *(("auxiliary view" + (f" {k}" if len(poses.aux) > 1 else ""), q) for k, (_, q) in enumerate(poses.aux)),
+             ("home", model.home_q),
              ("start", q_start)]
     prompt = (f"robot-check will move the arm: {' -> '.join(name for name, _ in goals)}, at speed factor "
               f"{robot.config.speed_factor_percent} % (cap {cfg.safety.speed_factor_cap_percent} %), every move "

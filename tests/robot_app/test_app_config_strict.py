@@ -55,6 +55,12 @@ def test_a_degenerate_image_up_fails_at_load(tmp_path, up):
         load_app_config(path)
 
 
+def test_an_unknown_aux_choice_fails_at_load(tmp_path):
+    path = _demo(tmp_path, observation={"aux_choice": "nearest"})
+    with pytest.raises(ConfigError, match=r"observation\.aux_choice: must be one of \['first_reachable', 'occlusion'\]"):
+        load_app_config(path)
+
+
 @pytest.mark.parametrize(("device", "reason"), [("bogus", "must be cpu, cuda, cuda:N or mps"),
                                                 ("cuda:7", "cuda:7 is not available")])
 def test_an_unusable_estimator_device_fails_at_load(tmp_path, device, reason):

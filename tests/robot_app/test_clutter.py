@@ -11,8 +11,10 @@ import pytest
 
 from estimator.geometry import viewpoint_to_rotation
 from estimator.grasp import GraspSet
+from robot_app.app_config import ObservationConfig
 from robot_app.cli import main as cli_main
 from robot_app.clutter import State
+from robot_app.kinematics import RobotModel
 from robot_app.runlog import read_events
 from robot_app.session import open_session
 from tests.robot_app.app_helpers import REPO, TopObjectEstimator, app_config, cube_scene, robot_with_cell
@@ -68,6 +70,23 @@ def test_a_benchmark_session_can_skip_the_report(tmp_path):
         assert session.run().successes == 1
     assert session.report_path is None and session.report_error is None
     assert (tmp_path / "run" / "events.jsonl").exists() and not (tmp_path / "run" / "report.html").exists()
+
+
+def test_occlusion_aux_choice_moves_to_the_candidate_that_sees_most(tmp_path):
+    observation = dataclasses.replace(ObservationConfig(), aux_choice="occlusion")
+    cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"), observation=observation)
+    summary, _, events = run(cfg, tmp_path, TopObjectEstimator())
+    assert summary.successes == 1
+    poses = next(e for e in events if e["kind"] == "observation_poses")
+    assert poses["aux_choice"] == "occlusion" and len(poses["aux_offset_m"]) == len(observation.aux_offsets_m)
+    choices = [e for e in events if e["kind"] == "aux_choice"]
+    assert len(choices) == summary.cycles  # one choice per cycle, after the reference capture
+    for choice in choices:
+        assert choice["chosen"] == int(np.argmax(choice["occluded_seen"]))
+        aux = np.load(tmp_path / "run" / "frames" / f"cycle_{choice['cycle']:03d}_aux.npz")
+        model = RobotModel.from_config(cfg.robot_config)
+        q_chosen = np.asarray(poses["q_aux"][choice["chosen"]])
+        np.testing.assert_allclose(aux["T_base_camera"], model.fk(q_chosen, "camera"), atol=2e-3)
 
 
 def test_unreachable_best_grasp_falls_through_to_the_next_candidate(tmp_path):
