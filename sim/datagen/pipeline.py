@@ -53,13 +53,18 @@ def _gripper() -> GripperConfig:
 
 
 def make_scenes(cfg: DatagenConfig, scene_ids: Iterable[int]) -> dict[int, Scene]:
-    """The (deterministic) scene of each id."""
+    """The (deterministic) scene of each id (``cfg.physics_scenes``: settled with physics)."""
     library = _library(cfg.mesh_faces)
     split = load_object_split()
     scenes = {}
     for s in scene_ids:
         scene_cfg = replace(cfg.scene, object_split=cfg.object_pool(s))
-        scenes[s] = generate_scene(library, scene_cfg, cfg.scene_seed(s), split=split)
+        if cfg.physics_scenes:
+            from sim.physics import generate_physics_scene  # MuJoCo only when asked for
+
+            scenes[s] = generate_physics_scene(library, scene_cfg, cfg.scene_seed(s), split=split)
+        else:
+            scenes[s] = generate_scene(library, scene_cfg, cfg.scene_seed(s), split=split)
     return scenes
 
 

@@ -137,6 +137,10 @@ class DatagenConfig:
         collision_point_spacing_m: surface sampling of the meshes for the gripper collision test [m].
         mesh_faces: triangle budget of the object meshes used for rendering, labels, collisions
             and ``textured.obj`` (the library's simplified meshes).
+        physics_scenes: settle every scene with physics, VGN's way (``sim.physics``: "pile" drops the
+            objects into a box, "packed" places them upright; ``scene.layout`` picks), instead of
+            the analytic generator (``sim.scenes``).  Slower (seconds per scene, plus a one-off
+            convex decomposition of each non-convex object), and the scenes differ.
     """
 
     name: str
@@ -151,6 +155,7 @@ class DatagenConfig:
     novel_splits: tuple[str, ...] = ("test_novel",)
     collision_point_spacing_m: float = 0.004
     mesh_faces: int = 8000
+    physics_scenes: bool = False
 
     def __post_init__(self) -> None:
         check(self.seed >= 0, "seed", f"must be >= 0, got {self.seed}")

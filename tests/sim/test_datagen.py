@@ -143,3 +143,27 @@ def test_graspness_only_mode_rewrites_missing_graspness(tmp_path):
     target.unlink()
     assert main(["--out", str(copy), "--graspness-only"]) == 0
     np.testing.assert_array_equal(np.load(target), np.load(mini_root() / target.relative_to(copy)))
+
+
+def test_physics_scenes_are_settled_by_the_physics_generator(monkeypatch):
+    import dataclasses
+
+    from sim.datagen.pipeline import make_scenes
+    from sim.objects import ObjectLibrary, ObjectSplit
+    from sim.physics import generate_physics_scene
+
+    # Convex objects only: their hulls are the collision models (no convex decomposition here).
+    from sim.objects import all_object_ids
+
+    seen, novel = (100, 101, 102), (103, 104, 109)
+    others = {i: "not convex" for i in all_object_ids() if i not in seen + novel}
+    convex = ObjectSplit(max_width_m=0.1, seen=seen, novel=novel, excluded=others)
+    monkeypatch.setattr("sim.datagen.pipeline.load_object_split", lambda: convex)
+    cfg = dataclasses.replace(load_preset("mini"), physics_scenes=True)
+    scenes = make_scenes(cfg, [0, 1])
+    assert set(scenes[0].object_ids) <= set(convex.seen) and set(scenes[1].object_ids) <= set(convex.novel)
+    # exactly what the physics generator makes of the scene's own config and seed
+    scene_cfg = dataclasses.replace(cfg.scene, object_split="novel")
+    again = generate_physics_scene(ObjectLibrary(max_faces=cfg.mesh_faces), scene_cfg, cfg.scene_seed(1), split=convex)
+    np.testing.assert_array_equal(again.poses, scenes[1].poses)
+    assert scenes[1].layout == cfg.scene.layout == "packed"
