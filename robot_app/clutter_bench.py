@@ -1,10 +1,18 @@
 """``clutter-bench``: the VGN/GIGA clutter-removal benchmark on the MuJoCo mock (issue 17, item 4).
 
-    clutter-bench                                   # 5 rounds x seeds 0-2, pile and packed, model-free
-    clutter-bench --checkpoint runs/train/x/best.pt # adds a learned row per checkpoint
-    clutter-bench --checkpoint ... --aux-copy-control   # + each two-view row with aux = a copy of ref
-    clutter-bench --quick --out /tmp/cb             # 1 round, 1 seed, pile only; no RESULTS.md
+    clutter-bench                                   # every row below, 5 rounds x seeds 0-2, pile and packed
+    clutter-bench --checkpoint runs/train/x/best.pt # model-free and one learned row per checkpoint
+    clutter-bench --checkpoint ... --aux-copy-control --aux-choice-row   # + the two controls per two-view row
+    clutter-bench --quick --out /tmp/cb             # 1 round, 1 seed, pile only, model-free; no RESULTS.md
     make bench-clutter
+
+Rows without ``--checkpoint`` (the shipped checkpoints, ``checkpoints/cpu_small_*.pt``): model-free;
+single-view learned; pre-fusion learned; cross-view learned; cross-view with the aux cloud replaced
+by a second copy of the reference view (the control: ``T_ref_aux`` = identity, so any gain of the
+cross-view row over it comes from the second view, not from the fusion network); cross-view with
+the aux view chosen every cycle among the reachable candidates by how much of the reference view's
+occluded volume it would see (``observation.aux_choice: occlusion``, beyond the paper, which fixes
+its aux pose).
 
 Each round is a scene of 5 novel objects generated with physics (``sim.physics.generate_physics_scene``,
 "pile" or "packed", seeded by ``1000 * seed + round``), cleared by the real app loop
@@ -12,16 +20,14 @@ Each round is a scene of 5 novel objects generated with physics (``sim.physics.g
 mock backend with ``mock.physics: mujoco``, RealSense-like depth noise and the camera-mount error on.
 The stop rules are VGN's: two consecutive failed grasps, or one observation without a valid grasp
 (and at most 3 attempts per object).  Every row clears the same scenes with the same mock seeds.
+``--workers`` processes (default 2) clear different scenes at once, each with one torch thread.
 
 Metrics as VGN/GIGA, per row and layout, mean +- std over seeds (each seed pools its rounds):
 grasp success rate GSR = successful grasps / attempts, declutter rate DR = successful grasps /
 objects.  Time per grasp by stage (capture, estimate, select+plan, execute; the run summary's
-``stage_time_s``) = the stage's total over all runs / all attempts.  The execute stage is the
-simulated grasp's wall time (the physics steps of the hand's motions, close and release).
-
-The control row (``--aux-copy-control``): every learned row whose network uses the aux view runs
-again with the aux cloud replaced by a second copy of the reference view (``T_ref_aux`` = identity),
-so any gain of the cross-view row over it comes from the second view, not from the fusion network.
+``stage_time_s``) = the stage's total over all runs / all attempts, beside the paper's Table 4.
+The execute stage is the simulated grasp's wall time (the physics steps of the hand's motions,
+close and release); the mock robot's motions take no time of their own.
 
 The report also lists every scene (layout and seed) with each row's grasps / attempts, as the
 paper's Table 3 does per scene.
@@ -38,7 +44,8 @@ import argparse
 import csv
 import dataclasses
 import importlib.util
-import shutil
+import multiprocessing
+import os
 import sys
 import tempfile
 import time
@@ -47,6 +54,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from estimator.config import int_at_least
 from robot_app.app_config import AppConfig, EstimatorSpec, StopConfig, load_app_config
@@ -63,6 +71,8 @@ __all__ = ["BenchRun", "main", "run_benchmark"]
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = REPO / "configs" / "app" / "mock_demo.yaml"
+#: The default learned rows: the shipped checkpoints (single-view, pre-fusion, cross-view).
+SHIPPED = tuple(REPO / "checkpoints" / f"cpu_small_{name}.pt" for name in ("single", "prefusion", "crossview"))
 OBJECTS_PER_ROUND = 5
 RESULTS_SECTION = "clutter_bench"
 #: VGN's stop rules (``MAX_CONSECUTIVE_FAILURES = 2``; a round also ends when no grasp is found).
@@ -83,6 +93,23 @@ class AuxCopy:
         return self.inner.predict(ref, ref, np.eye(4))
 
 
+@dataclass(frozen=True)
+class BenchRow:
+    """One estimator set-up of the table.
+
+    Attributes:
+        name: the row's label.
+        estimator: what estimates.
+        aux_copy: feed the reference view as the aux view too (:class:`AuxCopy`).
+        aux_choice: ``observation.aux_choice`` of the row's runs.
+    """
+
+    name: str
+    estimator: EstimatorSpec
+    aux_copy: bool = False
+    aux_choice: str = "first_reachable"
+
+
 @dataclass
 class BenchRun:
     """One round cleared by one row."""
@@ -95,6 +122,7 @@ class BenchRun:
     attempts: list[dict] = field(default_factory=list)
     physics_steps: int = 0
     physics_step_wall_s: float = 0.0
+    aux_view_s: float = 0.0
 
 
 def _seeds(text: str) -> list[int]:
@@ -104,15 +132,25 @@ def _seeds(text: str) -> list[int]:
     return [int(s) for s in text.split(",")]
 
 
-def _cycle_stage_times(events: list[dict]) -> dict[int, dict[str, float]]:
-    """Per cycle, the wall time of each stage (a state lasts until the next state event)."""
-    times: dict[int, dict[str, float]] = defaultdict(lambda: dict.fromkeys(STAGES, 0.0))
+def _state_spans(events: list[dict]) -> list[tuple[dict, float]]:
+    """(state event, its wall time [s]) for every state entered (a state lasts until the next one)."""
     states = [e for e in events if e["kind"] in ("state", "summary")]
-    for e, nxt in zip(states, states[1:]):
-        stage = STAGE_OF_STATE.get(State(e["state"])) if e["kind"] == "state" else None
+    return [(e, nxt["t_s"] - e["t_s"]) for e, nxt in zip(states, states[1:]) if e["kind"] == "state"]
+
+
+def _cycle_stage_times(events: list[dict]) -> dict[int, dict[str, float]]:
+    """Per cycle, the wall time of each stage."""
+    times: dict[int, dict[str, float]] = defaultdict(lambda: dict.fromkeys(STAGES, 0.0))
+    for e, span in _state_spans(events):
+        stage = STAGE_OF_STATE.get(State(e["state"]))
         if stage is not None:
-            times[e["cycle"]][stage] += nxt["t_s"] - e["t_s"]
+            times[e["cycle"]][stage] += span
     return times
+
+
+def _aux_view_s(events: list[dict]) -> float:
+    """Wall time of getting the aux view in a run: its choice, the move there and its capture [s]."""
+    return sum(span for e, span in _state_spans(events) if e["state"] in (State.MOVE_AUX.value, State.CAPTURE_AUX.value))
 
 
 def _attempt_rows(events: list[dict], run: BenchRun) -> list[dict]:
@@ -129,56 +167,125 @@ def _attempt_rows(events: list[dict], run: BenchRun) -> list[dict]:
 
 
 def bench_config(cfg: AppConfig, scene_file: Path, mock_seed: int, mount_error_m: float,
-                 mount_error_deg: float) -> AppConfig:
-    """``cfg`` on the physics mock with ``scene_file``, depth noise and mount error on, VGN's stop rules."""
+                 mount_error_deg: float, aux_choice: str = "first_reachable") -> AppConfig:
+    """``cfg`` on the physics mock with ``scene_file``, depth noise and mount error on, VGN's stop
+    rules, and the row's ``observation.aux_choice``."""
     mock = {**cfg.mock, "physics": "mujoco", "scene_file": str(scene_file), "seed": mock_seed,
             "mount_error_m": mount_error_m, "mount_error_deg": mount_error_deg, "faults": []}
     if mock.get("depth_noise", {}) is None:
         del mock["depth_noise"]  # the default RealSense-like noise
-    return dataclasses.replace(cfg, backend="mock", mock=mock, stop=VGN_STOP)
+    observation = dataclasses.replace(cfg.observation, aux_choice=aux_choice)
+    return dataclasses.replace(cfg, backend="mock", mock=mock, stop=VGN_STOP, observation=observation)
 
 
-def run_benchmark(cfg: AppConfig, rows: dict[str, EstimatorSpec], layouts: list[str], seeds: list[int],
-                  rounds: int, *, object_ids: list[int] | None = None, mount_error_m: float = 0.002,
-                  mount_error_deg: float = 0.5, aux_copy_control: bool = False, log=print) -> list[BenchRun]:
-    """Clear ``rounds`` physics scenes per layout and seed with every row (module docstring)."""
-    model = RobotModel.from_config(cfg.robot_config)
-    library = ObjectLibrary()
-    physics = load_physics_config(DEFAULT_PHYSICS_CONFIG)
-    estimators = {name: make_estimator(spec, model.gripper) for name, spec in rows.items()}
-    if aux_copy_control:
-        estimators |= {f"{name}_aux_copy": AuxCopy(est) for name, est in list(estimators.items())
-                       if getattr(getattr(est, "config", None), "model", None) is not None
-                       and est.config.model.uses_aux_in_network}
+def _uses_aux(spec: EstimatorSpec) -> bool:
+    """Whether a learned checkpoint's network reads the aux view (model-free rows: no controls)."""
+    if spec.type != "learned":
+        return False
+    from estimator.model.checkpoint import load_checkpoint
+
+    return load_checkpoint(spec.checkpoint).config.model.uses_aux_in_network
+
+
+def bench_rows(checkpoints: list[Path], *, aux_copy_control: bool, aux_choice_row: bool, seed: int,
+               device: str = "cpu", controlled: list[Path] | None = None) -> list[BenchRow]:
+    """Model-free, one learned row per checkpoint, and the requested controls of every two-view
+    checkpoint (of those in ``controlled`` only, when given)."""
+    rows = [BenchRow("model_free", EstimatorSpec(type="model_free", seed=seed))]
+    for ckpt in checkpoints:
+        spec = EstimatorSpec(type="learned", checkpoint=ckpt.resolve(), device=device, seed=seed)
+        rows.append(BenchRow(ckpt.stem, spec))
+        if (controlled is None or ckpt in controlled) and _uses_aux(spec):
+            if aux_copy_control:
+                rows.append(BenchRow(f"{ckpt.stem}+aux_copy", spec, aux_copy=True))
+            if aux_choice_row:
+                rows.append(BenchRow(f"{ckpt.stem}+aux_occlusion", spec, aux_choice="occlusion"))
+    return rows
+
+
+@dataclass(frozen=True)
+class _Job:
+    """What a worker needs to clear scenes (picklable for the ``spawn`` start method)."""
+
+    cfg: AppConfig
+    rows: tuple[BenchRow, ...]
+    object_ids: tuple[int, ...] | None
+    mount_error_m: float
+    mount_error_deg: float
+
+
+_WORKER: dict = {}
+
+
+def _init_worker(job: _Job) -> None:
+    """Build once per process what every scene reuses: models, meshes, physics settings, estimators."""
+    import torch
+
+    torch.set_num_threads(1)
+    model = RobotModel.from_config(job.cfg.robot_config)
+    shared = {}  # one network per checkpoint, whatever rows use it
+    for spec in dict.fromkeys(row.estimator for row in job.rows):
+        shared[spec] = make_estimator(spec, model.gripper)
+    estimators = {row.name: AuxCopy(shared[row.estimator]) if row.aux_copy else shared[row.estimator]
+                  for row in job.rows}
+    _WORKER.update(job=job, model=model, library=ObjectLibrary(),
+                   physics=load_physics_config(DEFAULT_PHYSICS_CONFIG), estimators=estimators)
+
+
+def _clear_scene(task: tuple[str, int, int]) -> list[BenchRun]:
+    """Generate one physics scene and clear it with every row (in this worker process)."""
+    layout, seed, r = task
+    job, model = _WORKER["job"], _WORKER["model"]
+    scene_config = SceneConfig(layout=layout, num_objects=OBJECTS_PER_ROUND, object_split="novel",
+                               workspace_size_m=model.cell.workspace_size_m)
+    scene_seed = 1000 * seed + r
+    scene = generate_physics_scene(_WORKER["library"], scene_config, scene_seed, physics=_WORKER["physics"],
+                                   gripper=model.gripper, object_ids=job.object_ids)
+    runs = []
+    with tempfile.TemporaryDirectory(prefix="crossgrasp-clutter-bench-") as tmp:
+        scene_file = Path(tmp) / f"{layout}_{scene_seed}.json"
+        scene.save(scene_file)
+        for row in job.rows:
+            run_cfg = bench_config(job.cfg, scene_file, scene_seed, job.mount_error_m, job.mount_error_deg,
+                                   aux_choice=row.aux_choice)
+            run_dir = Path(tmp) / row.name
+            with open_session(run_cfg, run_dir=run_dir, estimator=_WORKER["estimators"][row.name],
+                              report=False) as session:
+                summary = session.run()
+                stats = session.devices.mock_world.physics.physics.stats()
+            run = BenchRun(row.name, layout, seed, r, summary, physics_steps=stats.steps,
+                           physics_step_wall_s=stats.step_wall_s)
+            events = read_events(run_dir / "events.jsonl")
+            run.attempts, run.aux_view_s = _attempt_rows(events, run), _aux_view_s(events)
+            runs.append(run)
+    return runs
+
+
+def run_benchmark(cfg: AppConfig, rows: list[BenchRow], layouts: list[str], seeds: list[int], rounds: int, *,
+                  object_ids: list[int] | None = None, mount_error_m: float = 0.002,
+                  mount_error_deg: float = 0.5, workers: int = 1, log=print) -> list[BenchRun]:
+    """Clear ``rounds`` physics scenes per layout and seed with every row (module docstring), on
+    ``workers`` processes (1: in this one); the runs come back in scene order whatever finishes first."""
+    job = _Job(cfg, tuple(rows), None if object_ids is None else tuple(object_ids), mount_error_m, mount_error_deg)
+    tasks = [(layout, seed, r) for layout in layouts for seed in seeds for r in range(rounds)]
     runs: list[BenchRun] = []
-    tmp = Path(tempfile.mkdtemp(prefix="crossgrasp-clutter-bench-"))
-    try:
-        for layout in layouts:
-            scene_config = SceneConfig(layout=layout, num_objects=OBJECTS_PER_ROUND, object_split="novel",
-                                       workspace_size_m=model.cell.workspace_size_m)
-            for seed in seeds:
-                for r in range(rounds):
-                    scene_seed = 1000 * seed + r
-                    scene = generate_physics_scene(library, scene_config, scene_seed, physics=physics,
-                                                   gripper=model.gripper, object_ids=object_ids)
-                    scene_file = tmp / f"{layout}_{scene_seed}.json"
-                    scene.save(scene_file)
-                    for name, estimator in estimators.items():
-                        run_cfg = bench_config(cfg, scene_file, scene_seed, mount_error_m, mount_error_deg)
-                        run_dir = tmp / f"{name}_{layout}_{scene_seed}"
-                        with open_session(run_cfg, run_dir=run_dir, estimator=estimator, report=False) as session:
-                            summary = session.run()
-                            stats = session.devices.mock_world.physics.physics.stats()
-                        run = BenchRun(name, layout, seed, r, summary, physics_steps=stats.steps,
-                                       physics_step_wall_s=stats.step_wall_s)
-                        run.attempts = _attempt_rows(read_events(run_dir / "events.jsonl"), run)
-                        runs.append(run)
-                        log(f"{name:>12} {layout:>6} seed {seed} round {r}: {summary.successes}/"
-                            f"{summary.objects_at_start} objects in {summary.attempts} attempts "
-                            f"({summary.stop_reason})")
-                        shutil.rmtree(run_dir)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+
+    def report(scene_runs: list[BenchRun]) -> None:
+        for run in scene_runs:
+            s = run.summary
+            log(f"{run.row:>28} {run.layout:>6} seed {run.seed} round {run.round}: {s.successes}/"
+                f"{s.objects_at_start} objects in {s.attempts} attempts ({s.stop_reason})")
+        runs.extend(scene_runs)
+
+    if workers <= 1:
+        _init_worker(job)
+        for task in tqdm(tasks, desc="clutter-bench", unit="scene", file=sys.stderr):
+            report(_clear_scene(task))
+        return runs
+    with multiprocessing.get_context("spawn").Pool(workers, _init_worker, (job,)) as pool:
+        for scene_runs in tqdm(pool.imap(_clear_scene, tasks), total=len(tasks), desc="clutter-bench",
+                               unit="scene", file=sys.stderr):
+            report(scene_runs)
     return runs
 
 
@@ -250,6 +357,8 @@ def write_chart(table: dict[tuple[str, str], dict], path: Path) -> None:
 def report_lines(runs: list[BenchRun], args: argparse.Namespace) -> list[str]:
     table = metrics(runs)
     times = stage_times(runs)
+    aux = {row: sum(r.aux_view_s for r in runs if r.row == row)
+           / max(1, sum(r.summary.attempts for r in runs if r.row == row)) for row in times}
     steps = sum(r.physics_steps for r in runs)
     step_wall = sum(r.physics_step_wall_s for r in runs)
     attempts = max(1, sum(r.summary.attempts for r in runs))
@@ -257,7 +366,8 @@ def report_lines(runs: list[BenchRun], args: argparse.Namespace) -> list[str]:
         f"- {args.rounds} rounds x seeds {args.seeds} per layout, {OBJECTS_PER_ROUND} objects per round from "
         f"{'the novel split' if args.objects is None else 'ids ' + args.objects}; "
         f"mock.physics mujoco, depth noise on, camera-mount error {args.mount_error_mm:.1f} mm / "
-        f"{args.mount_error_deg} deg; VGN stop rules (2 consecutive failures, no grasp)",
+        f"{args.mount_error_deg} deg; VGN stop rules (2 consecutive failures, no grasp); "
+        f"{args.workers} worker process(es), one torch thread each",
         f"- physics: {steps} steps at {steps / step_wall if step_wall else 0:.0f} steps/s; "
         f"{step_wall / attempts:.2f} s of physics per grasp attempt",
         "",
@@ -269,13 +379,43 @@ def report_lines(runs: list[BenchRun], args: argparse.Namespace) -> list[str]:
         "",
         "Wall time per grasp attempt by stage [s] (execute = the simulated grasp):",
         "",
-        "| estimator | capture | estimate | select+plan | execute | total |",
-        "|---|---|---|---|---|---|",
-        *(f"| {row} | " + " | ".join(f"{t[s]:.3f}" for s in STAGES) + f" | {sum(t.values()):.3f} |"
-          for row, t in times.items()),
+        "| estimator | capture | of it: aux view | estimate | select+plan | execute | total |",
+        "|---|---|---|---|---|---|---|",
+        *(f"| {row} | {t['capture']:.3f} | {aux[row]:.3f} | " + " | ".join(f"{t[s]:.3f}" for s in STAGES[1:])
+          + f" | {sum(t.values()):.3f} |" for row, t in times.items()),
+        "",
+        *table4_lines(times, aux),
         "",
         *scene_table(runs),
     ]
+    return lines
+
+
+#: The paper's Table 4: mean time per grasp on its real CR5 [s] (aux capture or reconstruction,
+#: inference on a TITAN RTX at the paper's network size, grasp execution, total).
+PAPER_TABLE4 = {"single-view": (0.0, 0.0024, 3.2, 3.2), "multi-view (6 views)": (5.4, 0.0038, 3.1, 8.5),
+                "cross-view (ours)": (1.2, 0.0041, 3.4, 4.6)}
+
+
+def table4_lines(times: dict[str, dict[str, float]], aux: dict[str, float]) -> list[str]:
+    """The paper's Table 4 beside ours, and the ratios that compare across the two set-ups."""
+    lines = ["The paper's Table 4 (real robot, mean per grasp [s]; its inference on a TITAN RTX):", "",
+             "| paper | reconstruction / aux capture | inference | grasp execution | total |", "|---|---|---|---|---|",
+             *(f"| {name} | {v[0]:.1f} | {v[1]:.4f} | {v[2]:.1f} | {v[3]:.1f} |" for name, v in PAPER_TABLE4.items()),
+             ""]
+    single = next((r for r in times if r.endswith("_single")), None)
+    cross = next((r for r in times if r.endswith("_crossview")), None)
+    if single and cross:
+        ratio = times[cross]["estimate"] / max(times[single]["estimate"], 1e-9)
+        paper = PAPER_TABLE4["cross-view (ours)"][1] / PAPER_TABLE4["single-view"][1]
+        lines.append(f"- estimate, cross-view / single-view: {ratio:.2f}x here (CPU, cpu_small, with the "
+                     f"crop, sampling, decoding and collision filter) against {paper:.2f}x in the paper "
+                     "(network inference alone)")
+    lines.append("- the aux view (choice, move and capture) costs "
+                 + ", ".join(f"{row} {aux[row]:.2f} s" for row in times)
+                 + " per grasp here, against 1.2 s in the paper: the mock's motions are instantaneous, so "
+                 "this is rendering and noise only; every row here captures both views (the single-view "
+                 "network ignores the aux cloud)")
     return lines
 
 
@@ -314,9 +454,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--full", action="store_true", help="100 rounds x 5 seeds")
     parser.add_argument("--quick", action="store_true", help="1 round, 1 seed, pile only; no RESULTS.md")
     parser.add_argument("--checkpoint", type=Path, action="append", default=[],
-                        help="add a learned row for this checkpoint (repeatable)")
+                        help="a learned row for this checkpoint (repeatable; default: the shipped "
+                             "single-view, pre-fusion and cross-view checkpoints with both controls)")
     parser.add_argument("--aux-copy-control", action="store_true",
                         help="also run each two-view learned row with aux = a copy of the reference view")
+    parser.add_argument("--aux-choice-row", action="store_true",
+                        help="also run each two-view learned row with the aux view chosen per cycle by occlusion")
+    parser.add_argument("--workers", type=int_at_least(1), default=min(2, os.cpu_count() or 1),
+                        help="processes clearing scenes at once (default: 2, or 1 on a 1-core machine)")
     parser.add_argument("--objects", default=None, help="object ids to draw from (default: the novel split)")
     parser.add_argument("--mount-error-mm", type=float, default=2.0)
     parser.add_argument("--mount-error-deg", type=float, default=0.5)
@@ -326,21 +471,26 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         args.rounds, args.seeds = 100, "0-4"
     if args.quick:
         args.rounds, args.seeds, args.layouts = 1, str(_seeds(args.seeds)[0]), "pile"
+    args.controlled = None
+    if not args.quick and not args.checkpoint:
+        args.checkpoint, args.controlled = list(SHIPPED), [SHIPPED[-1]]  # the controls of the cross-view row
+        args.aux_copy_control = args.aux_choice_row = True
+    missing = [str(c) for c in args.checkpoint if not c.is_file()]
+    if missing:
+        parser.error(f"no checkpoint at {', '.join(missing)}")
     return args
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     cfg = load_app_config(args.config)
-    rows = {"model_free": EstimatorSpec(type="model_free", seed=cfg.estimator.seed)}
-    for ckpt in args.checkpoint:
-        rows[f"learned_{ckpt.stem}" if len(args.checkpoint) > 1 else "learned"] = EstimatorSpec(
-            type="learned", checkpoint=ckpt.resolve(), device=cfg.estimator.device, seed=cfg.estimator.seed)
+    rows = bench_rows(args.checkpoint, aux_copy_control=args.aux_copy_control, aux_choice_row=args.aux_choice_row,
+                      seed=cfg.estimator.seed, device=cfg.estimator.device, controlled=args.controlled)
     objects = None if args.objects is None else [int(i) for i in args.objects.split(",")]
     t0 = time.perf_counter()
     runs = run_benchmark(cfg, rows, args.layouts.split(","), _seeds(args.seeds), args.rounds, object_ids=objects,
                          mount_error_m=1e-3 * args.mount_error_mm, mount_error_deg=args.mount_error_deg,
-                         aux_copy_control=args.aux_copy_control)
+                         workers=args.workers)
     lines = report_lines(runs, args)
     lines.insert(2, f"- {time.perf_counter() - t0:.0f} s wall in all")
     write_csv(runs, args.out / "attempts.csv")

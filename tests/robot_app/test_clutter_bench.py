@@ -5,15 +5,17 @@ from __future__ import annotations
 import csv
 
 import numpy as np
+import pytest
 
-from robot_app.clutter_bench import CSV_FIELDS, RESULTS_SECTION, AuxCopy, main
+from robot_app.clutter_bench import CSV_FIELDS, RESULTS_SECTION, SHIPPED, AuxCopy, bench_rows, main, parse_args
 
 
 def test_quick_benchmark_writes_the_attempt_csv_and_the_chart_but_not_results(tmp_path, capsys, monkeypatch):
     written = []
     monkeypatch.setattr("robot_app.clutter_bench._write_results_section", lambda *a: written.append(a))
     # Convex objects (their hull is the collision model: no CoACD run in the test).
-    assert main(["--quick", "--objects", "102,103,105,106,104", "--out", str(tmp_path)]) == 0
+    # Two workers for one scene: the process pool's path (spawned workers, pickled jobs and runs).
+    assert main(["--quick", "--objects", "102,103,105,106,104", "--out", str(tmp_path), "--workers", "2"]) == 0
     out = capsys.readouterr().out
     with open(tmp_path / "attempts.csv") as f:
         rows = list(csv.DictReader(f))
@@ -44,3 +46,27 @@ def test_the_aux_copy_control_feeds_the_reference_view_twice():
     assert control.predict(ref, aux, T) == "grasps" and control.name == "learned+aux_copy"
     assert inner.seen[0] is ref and inner.seen[1] is ref
     np.testing.assert_array_equal(inner.seen[2], np.eye(4))
+
+
+def test_the_default_rows_are_the_shipped_estimators_and_the_cross_view_controls():
+    args = parse_args([])
+    rows = bench_rows(args.checkpoint, aux_copy_control=args.aux_copy_control, aux_choice_row=args.aux_choice_row,
+                      seed=0, controlled=args.controlled)
+    assert [r.name for r in rows] == [
+        "model_free", "cpu_small_single", "cpu_small_prefusion", "cpu_small_crossview",
+        "cpu_small_crossview+aux_copy", "cpu_small_crossview+aux_occlusion"]
+    by_name = {r.name: r for r in rows}
+    assert by_name["cpu_small_crossview+aux_copy"].aux_copy
+    assert by_name["cpu_small_crossview+aux_occlusion"].aux_choice == "occlusion"
+    assert all(r.aux_choice == "first_reachable" and not r.aux_copy for r in rows[:4])
+    # with --checkpoint, the controls go to every two-view checkpoint and never to a single-view one
+    single, pre = SHIPPED[0], SHIPPED[1]
+    rows = bench_rows([single, pre], aux_copy_control=True, aux_choice_row=False, seed=0)
+    assert [r.name for r in rows] == ["model_free", "cpu_small_single", "cpu_small_prefusion",
+                                      "cpu_small_prefusion+aux_copy"]
+
+
+def test_a_missing_checkpoint_is_one_line(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        parse_args(["--checkpoint", str(tmp_path / "none.pt")])
+    assert exit_.value.code == 2 and f"no checkpoint at {tmp_path / 'none.pt'}" in capsys.readouterr().err
