@@ -100,7 +100,10 @@ class SelectionConfig:
 
     Attributes:
         max_candidates: candidates tried (best score first) before giving up on a cycle.
-        width_margin_m: grasps wider than the gripper opening minus this are dropped.
+        max_width_excess_m: a grasp's width is the opening it asks for, clearance included (GSNet
+            decodes 1.2 x the learned width, the model-free sampler adds 2 cm to the contacts);
+            one asking for more than the gripper's maximum opening plus this is dropped
+            (TOO_WIDE), a smaller excess is executed with the gripper fully open.
         min_score: candidates scoring below this are dropped.
         max_tilt_deg: largest angle between the approach and straight down.
         workspace_margin_m: grasp centres may lie this far outside the workspace area.
@@ -110,7 +113,7 @@ class SelectionConfig:
     """
 
     max_candidates: int = 30
-    width_margin_m: float = 0.005
+    max_width_excess_m: float = 0.01
     min_score: float = 0.0
     max_tilt_deg: float = 60.0
     workspace_margin_m: float = 0.02
@@ -120,6 +123,8 @@ class SelectionConfig:
 
     def __post_init__(self) -> None:
         check(self.max_candidates >= 1, "max_candidates", "must be >= 1")
+        check(0 <= self.max_width_excess_m <= 0.03, "max_width_excess_m",
+              f"must be in [0, 0.03] m, got {self.max_width_excess_m}")
         check(0 < self.max_tilt_deg <= 90, "max_tilt_deg", f"must be in (0, 90], got {self.max_tilt_deg}")
         check(self.collision_voxel_m > 0, "collision_voxel_m", "must be > 0")
 

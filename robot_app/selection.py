@@ -66,7 +66,7 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
     for i in np.argsort(-grasps_base.score, kind="stable"):
         if grasps_base.score[i] < sel.min_score:
             rejected[CandidateRejection.LOW_SCORE] += 1
-        elif grasps_base.width[i] > gripper.max_width_m - sel.width_margin_m:
+        elif grasps_base.width[i] > gripper.max_width_m + sel.max_width_excess_m:
             rejected[CandidateRejection.TOO_WIDE] += 1
         elif not inside[i]:
             rejected[CandidateRejection.OUTSIDE_WORKSPACE] += 1

@@ -1,0 +1,29 @@
+"""Candidate filters before planning: the width rule (an estimator's width is an opening request)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from estimator.geometry import viewpoint_to_rotation
+from estimator.grasp import GraspSet
+from robot_app.app_config import load_app_config
+from robot_app.kinematics import RobotModel
+from robot_app.selection import CandidateRejection, select_candidates
+from tests.robot_app.app_helpers import DEMO
+
+
+def test_a_request_a_little_wider_than_the_gripper_opens_it_fully_and_a_much_wider_one_is_dropped():
+    cfg = load_app_config(DEMO)
+    model = RobotModel.from_config(cfg.robot_config)
+    g, excess = model.gripper, cfg.selection.max_width_excess_m
+    centre = np.asarray(model.cell.table_origin_base_m) + [0.0, 0.0, 0.03]
+    widths = [0.05, g.max_width_m + 0.5 * excess, g.max_width_m + 2.0 * excess]
+    down = viewpoint_to_rotation(np.array([[0.0, 0.0, -1.0]] * 3), np.zeros(3))
+    grasps = GraspSet.create(score=[0.9, 0.8, 0.7], width=widths, rotation=down, translation=[centre] * 3, depth=0.02)
+    kept, rejected = select_candidates(grasps, g, cfg, model.cell)
+    assert [i for i, _ in kept] == [0, 1]
+    assert rejected == {CandidateRejection.TOO_WIDE: 1}
+    strict = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, max_width_excess_m=0.0))
+    assert [i for i, _ in select_candidates(grasps, g, strict, model.cell)[0]] == [0]
