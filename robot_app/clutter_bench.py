@@ -35,7 +35,8 @@ paper's Table 3 does per scene.
 Outputs, in ``--out`` (default ``runs/clutter_bench``): ``attempts.csv`` (one row per grasp: layout,
 seed, round, estimator, cycle, score, outcome, stage times of its cycle) and ``clutter_bench.png``
 (GSR and DR bars with the spread); without ``--quick`` also the ``clutter_bench`` section of
-``benchmarks/RESULTS.md``.
+``benchmarks/RESULTS.md`` (with a statement of where the cross-view row beats or trails each other
+row against the seed-to-seed spread) and the chart beside it, ``benchmarks/clutter_bench.png``.
 """
 
 from __future__ import annotations
@@ -75,6 +76,7 @@ DEFAULT_CONFIG = REPO / "configs" / "app" / "mock_demo.yaml"
 SHIPPED = tuple(REPO / "checkpoints" / f"cpu_small_{name}.pt" for name in ("single", "prefusion", "crossview"))
 OBJECTS_PER_ROUND = 5
 RESULTS_SECTION = "clutter_bench"
+RESULTS_CHART = REPO / "benchmarks" / "clutter_bench.png"  # beside RESULTS.md, written with its section
 #: VGN's stop rules (``MAX_CONSECUTIVE_FAILURES = 2``; a round also ends when no grasp is found).
 VGN_STOP = StopConfig(max_attempts=3 * OBJECTS_PER_ROUND, max_consecutive_failures=2, max_cycles_without_grasp=1)
 STAGES = ("capture", "estimate", "select_plan", "execute")
@@ -386,8 +388,44 @@ def report_lines(runs: list[BenchRun], args: argparse.Namespace) -> list[str]:
         "",
         *table4_lines(times, aux),
         "",
+        *statement_lines(table),
+        "",
         *scene_table(runs),
     ]
+    return lines
+
+
+def _verdict(delta: float, spread: float) -> str:
+    if abs(delta) <= spread:
+        return "within the spread"
+    return "better" if delta > 0 else "worse"
+
+
+def statement_lines(table: dict[tuple[str, str], dict]) -> list[str]:
+    """Where the cross-view row beats or trails each other row, per layout and metric, against the
+    run-to-run spread (the larger of the two rows' std over seeds)."""
+    rows = list(dict.fromkeys(row for row, _ in table))
+    cross = next((r for r in rows if r.endswith("_crossview")), None)
+    if cross is None:
+        return []
+    lines = [f"Where the cross-view row (`{cross}`) stands, per layout (difference in points; spread = the "
+             "larger std over seeds of the two rows; a difference inside it is not a finding):", ""]
+    for layout in dict.fromkeys(layout for _, layout in table):
+        if (cross, layout) not in table:
+            continue
+        mine = table[(cross, layout)]
+        parts = []
+        for other in rows:
+            if other == cross or (other, layout) not in table:
+                continue
+            theirs = table[(other, layout)]
+            cells = []
+            for metric in ("gsr", "dr"):
+                delta = mine[metric][0] - theirs[metric][0]
+                spread = max(mine[metric][1], theirs[metric][1])
+                cells.append(f"{metric.upper()} {delta:+.1f} (spread {spread:.1f}: {_verdict(delta, spread)})")
+            parts.append(f"vs `{other}` " + ", ".join(cells))
+        lines.append(f"- {layout}: " + "; ".join(parts))
     return lines
 
 
@@ -498,6 +536,8 @@ def main(argv: list[str] | None = None) -> int:
     print("\n".join(lines))
     print(f"wrote {args.out / 'attempts.csv'} and {args.out / 'clutter_bench.png'}")
     if not args.quick:
+        write_chart(metrics(runs), RESULTS_CHART)
+        lines.insert(3, f"- chart: `benchmarks/{RESULTS_CHART.name}`; per-attempt CSV: `{args.out / 'attempts.csv'}`")
         _write_results_section(lines, "clutter-bench " + " ".join(sys.argv[1:] if argv is None else argv))
     return 0
 

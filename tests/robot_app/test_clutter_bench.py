@@ -70,3 +70,16 @@ def test_a_missing_checkpoint_is_one_line(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
         parse_args(["--checkpoint", str(tmp_path / "none.pt")])
     assert exit_.value.code == 2 and f"no checkpoint at {tmp_path / 'none.pt'}" in capsys.readouterr().err
+
+
+def test_the_statement_weighs_each_difference_against_the_spread():
+    from robot_app.clutter_bench import statement_lines
+
+    table = {("model_free", "pile"): {"gsr": (80.0, 5.0), "dr": (60.0, 2.0)},
+             ("cpu_small_crossview", "pile"): {"gsr": (84.0, 3.0), "dr": (70.0, 4.0)},
+             ("cpu_small_single", "pile"): {"gsr": (95.0, 1.0), "dr": (70.0, 0.0)}}
+    lines = statement_lines(table)
+    pile = next(line for line in lines if line.startswith("- pile:"))
+    assert "vs `model_free` GSR +4.0 (spread 5.0: within the spread), DR +10.0 (spread 4.0: better)" in pile
+    assert "vs `cpu_small_single` GSR -11.0 (spread 3.0: worse), DR +0.0 (spread 4.0: within the spread)" in pile
+    assert statement_lines({("model_free", "pile"): table[("model_free", "pile")]}) == []
