@@ -47,6 +47,7 @@ import dataclasses
 import importlib.util
 import multiprocessing
 import os
+import shlex
 import sys
 import tempfile
 import time
@@ -333,26 +334,33 @@ def write_csv(runs: list[BenchRun], path: Path) -> None:
 
 
 def write_chart(table: dict[tuple[str, str], dict], path: Path) -> None:
-    """GSR and DR bars (mean, std as error bar) per row and layout."""
+    """GSR and DR bars (mean, std over seeds as error bar) per row, one panel per layout."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    keys = list(table)
-    x = np.arange(len(keys))
-    fig, ax = plt.subplots(figsize=(max(5.0, 1.6 * len(keys)), 3.4))
-    for k, (metric, label) in enumerate((("gsr", "GSR"), ("dr", "DR"))):
-        ax.bar(x + (k - 0.5) * 0.38, [table[key][metric][0] for key in keys], 0.38,
-               yerr=[table[key][metric][1] for key in keys], capsize=3, label=label)
-    ax.set_xticks(x, [f"{row}\n{layout}" for row, layout in keys])
-    ax.set_ylim(0, 105)
-    ax.set_ylabel("%")
-    ax.legend(loc="lower right")
-    ax.set_title("clutter removal (MuJoCo mock)")
+    rows = list(dict.fromkeys(row for row, _ in table))
+    layouts = list(dict.fromkeys(layout for _, layout in table))
+    labels = [row.removeprefix("cpu_small_").replace("+", "\n+") for row in rows]
+    x = np.arange(len(rows))
+    fig, axes = plt.subplots(1, len(layouts), figsize=(max(6.0, 1.25 * len(rows)) * len(layouts), 3.8),
+                             squeeze=False, sharey=True)
+    for ax, layout in zip(axes[0], layouts):
+        for k, (metric, label) in enumerate((("gsr", "GSR"), ("dr", "DR"))):
+            values = [table.get((row, layout), {}).get(metric, (np.nan, 0.0)) for row in rows]
+            ax.bar(x + (k - 0.5) * 0.38, [v[0] for v in values], 0.38, yerr=[v[1] for v in values], capsize=3,
+                   label=label)
+        ax.set_xticks(x, labels, fontsize=8)
+        ax.set_ylim(0, 105)
+        ax.set_title(layout)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].set_ylabel("% (mean +- std over seeds)")
+    axes[0][-1].legend(loc="lower right")
+    fig.suptitle("clutter removal on the MuJoCo mock")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
@@ -538,7 +546,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quick:
         write_chart(metrics(runs), RESULTS_CHART)
         lines.insert(3, f"- chart: `benchmarks/{RESULTS_CHART.name}`; per-attempt CSV: `{args.out / 'attempts.csv'}`")
-        _write_results_section(lines, "clutter-bench " + " ".join(sys.argv[1:] if argv is None else argv))
+        _write_results_section(lines, shlex.join(["clutter-bench", *(sys.argv[1:] if argv is None else argv)]))
     return 0
 
 
