@@ -82,7 +82,8 @@ class ObservationConfig:
     aux_choice_voxel_m: float = 0.01
 
     def __post_init__(self) -> None:
-        check(self.aux_choice in AUX_CHOICES, "aux_choice", f"must be one of {list(AUX_CHOICES)}, got {self.aux_choice!r}")
+        check(self.aux_choice in AUX_CHOICES, "aux_choice",
+              f"must be one of {list(AUX_CHOICES)}, got {self.aux_choice!r}")
         check(0.002 <= self.aux_choice_voxel_m <= 0.05, "aux_choice_voxel_m",
               f"must be in [0.002, 0.05] m, got {self.aux_choice_voxel_m}")
         check(0.2 <= self.ref_height_m <= 1.0, "ref_height_m", f"must be in [0.2, 1.0] m, got {self.ref_height_m}")

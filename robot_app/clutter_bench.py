@@ -153,7 +153,8 @@ def _cycle_stage_times(events: list[dict]) -> dict[int, dict[str, float]]:
 
 def _aux_view_s(events: list[dict]) -> float:
     """Wall time of getting the aux view in a run: its choice, the move there and its capture [s]."""
-    return sum(span for e, span in _state_spans(events) if e["state"] in (State.MOVE_AUX.value, State.CAPTURE_AUX.value))
+    aux_states = (State.MOVE_AUX.value, State.CAPTURE_AUX.value)
+    return sum(span for e, span in _state_spans(events) if e["state"] in aux_states)
 
 
 def _attempt_rows(events: list[dict], run: BenchRun) -> list[dict]:

@@ -58,14 +58,16 @@ class Session:
             self._stack.close()
         finally:
             self.runlog.close()
-            if not self.report:
-                return
-            try:
-                self.report_path = write_report(self.runlog.run_dir)
-            except Exception as exc:  # noqa: BLE001 - a broken report must not hide the run's own outcome
-                if not isinstance(exc, OSError):
-                    log.exception("could not write report.html for %s", self.runlog.run_dir)
-                self.report_error = f"{type(exc).__name__}: {exc}"
+            if self.report:
+                self._write_report()
+
+    def _write_report(self) -> None:
+        try:
+            self.report_path = write_report(self.runlog.run_dir)
+        except Exception as exc:  # noqa: BLE001 - a broken report must not hide the run's own outcome
+            if not isinstance(exc, OSError):
+                log.exception("could not write report.html for %s", self.runlog.run_dir)
+            self.report_error = f"{type(exc).__name__}: {exc}"
 
 
 def open_session(cfg: AppConfig, *, run_dir: Path | None = None, seed: int | None = None,

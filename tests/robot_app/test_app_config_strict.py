@@ -57,7 +57,8 @@ def test_a_degenerate_image_up_fails_at_load(tmp_path, up):
 
 def test_an_unknown_aux_choice_fails_at_load(tmp_path):
     path = _demo(tmp_path, observation={"aux_choice": "nearest"})
-    with pytest.raises(ConfigError, match=r"observation\.aux_choice: must be one of \['first_reachable', 'occlusion'\]"):
+    with pytest.raises(ConfigError,
+                       match=r"observation\.aux_choice: must be one of \['first_reachable', 'occlusion'\]"):
         load_app_config(path)
 
 

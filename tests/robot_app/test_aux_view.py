@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from estimator.cell import Box
-from estimator.geometry import PinholeCamera, look_at, make_transform
+from estimator.geometry import PinholeCamera, look_at
 from robot_app.aux_view import FREE, OCCLUDED, SURFACE, occluded_seen, reference_occupancy
 from sim.objects import ObjectLibrary
 from sim.world import World

@@ -149,11 +149,10 @@ def test_physics_scenes_are_settled_by_the_physics_generator(monkeypatch):
     import dataclasses
 
     from sim.datagen.pipeline import make_scenes
-    from sim.objects import ObjectLibrary, ObjectSplit
-    from sim.physics import generate_physics_scene
 
     # Convex objects only: their hulls are the collision models (no convex decomposition here).
-    from sim.objects import all_object_ids
+    from sim.objects import ObjectLibrary, ObjectSplit, all_object_ids
+    from sim.physics import generate_physics_scene
 
     seen, novel = (100, 101, 102), (103, 104, 109)
     others = {i: "not convex" for i in all_object_ids() if i not in seen + novel}
