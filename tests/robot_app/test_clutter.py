@@ -72,6 +72,21 @@ def test_a_benchmark_session_can_skip_the_report(tmp_path):
     assert (tmp_path / "run" / "events.jsonl").exists() and not (tmp_path / "run" / "report.html").exists()
 
 
+@pytest.mark.parametrize("report", [True, False])
+def test_a_device_that_fails_to_close_is_not_hidden_by_the_report_choice(tmp_path, report):
+    cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"))
+    session = open_session(cfg, run_dir=tmp_path / "run", estimator=TopObjectEstimator(), report=report)
+
+    def fail() -> None:
+        raise OSError("camera did not release")
+
+    session._stack.callback(fail)
+    with pytest.raises(OSError, match="camera did not release"):
+        session.close()
+    tried = session.report_path is not None or session.report_error is not None
+    assert tried == report  # the report is still attempted (or skipped) after the failure
+
+
 def test_occlusion_aux_choice_moves_to_the_candidate_that_sees_most(tmp_path):
     observation = dataclasses.replace(ObservationConfig(), aux_choice="occlusion")
     cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"), observation=observation)
