@@ -27,6 +27,7 @@ __all__ = [
     "COLLISION_BOXES",
     "any_point_in_boxes",
     "gripper_boxes",
+    "lowest_finger_height",
     "points_in_boxes",
 ]
 
@@ -196,3 +197,19 @@ def any_point_in_boxes(
                 done[_cell_hits(tree, points, cells, undecided, Rk, tk, lok, hik, unique=False)] = True
             hit[idx] |= done
     return hit
+
+
+def lowest_finger_height(boxes: NDArray, R: NDArray, t: NDArray, up: NDArray, offset: float) -> NDArray[np.float64]:
+    """(N,) height above a plane [m] of the lowest corner of each grasp's two finger boxes.
+
+    Args:
+        boxes: (N, 5, 2, 3) from :func:`gripper_boxes` (only ``BOX_LEFT`` / ``BOX_RIGHT`` are used).
+        R, t: (N, 3, 3) and (N, 3) grasp poses in the plane's frame.
+        up, offset: the plane: height of p = up . p + offset (``pointcloud.fit_table_plane``).
+    """
+    fingers = boxes[:, [BOX_LEFT, BOX_RIGHT]]
+    corners = np.stack(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij"), -1).reshape(-1, 3)
+    local = np.where(corners[None, None, :, :] == 0, fingers[:, :, None, 0], fingers[:, :, None, 1])
+    up_local = np.einsum("nji,j->ni", R, up)  # "up" in each grasp frame
+    height = np.einsum("nbkj,nj->nbk", local, up_local) + (t @ up + offset)[:, None, None]
+    return height.min(axis=(1, 2))

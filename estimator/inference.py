@@ -22,18 +22,19 @@ import numpy as np
 import torch
 from numpy.typing import ArrayLike, NDArray
 
-from estimator.boxes import COLLISION_BOXES, gripper_boxes, points_in_boxes
+from estimator.boxes import COLLISION_BOXES, gripper_boxes, lowest_finger_height, points_in_boxes
 from estimator.geometry import transform_points
 from estimator.grasp import GraspSet
 from estimator.gripper import GripperConfig
 from estimator.model.checkpoint import load_checkpoint, save_checkpoint
-from estimator.model.config import CollisionConfig, EstimatorConfig
+from estimator.model.config import CollisionConfig, EstimatorConfig, InferenceConfig
 from estimator.model.network import CrossViewGraspNet, decode_grasps
-from estimator.pointcloud import cloud_from_depth, sample_points, voxel_downsample
+from estimator.pointcloud import cloud_from_depth, fit_table_plane, sample_points, voxel_downsample
 
 __all__ = [
     "GraspEstimator",
     "cloud_from_depth",
+    "below_table_mask",
     "collision_mask",
     "load",
     "load_estimator",
@@ -68,6 +69,19 @@ def collision_mask(grasps: GraspSet, scene_points: NDArray, config: CollisionCon
     counts = points_in_boxes(scene, grasps.rotation, grasps.translation, boxes).sum(axis=1)
     volume = np.prod(boxes[:, :, 1] - boxes[:, :, 0], axis=-1).sum(axis=1) / config.voxel_size_m**3
     return counts / volume > config.collision_thresh
+
+
+def below_table_mask(grasps: GraspSet, ref_points: NDArray, inference: InferenceConfig) -> NDArray[np.bool_]:
+    """(N,) bool, true where a grasp's finger boxes (``collision_gripper``) reach below the table plane
+    fitted to the reference cloud plus ``inference.table.clearance_m``; all false without a table."""
+    cfg = inference.table
+    plane = fit_table_plane(ref_points, cfg.distance_m, cfg.ransac_iterations, inference.seed)
+    if plane is None:
+        return np.zeros(len(grasps), dtype=bool)
+    _, up, offset = plane
+    boxes = gripper_boxes(collision_gripper(inference.collision, 1.0), grasps.width, grasps.depth)
+    boxes[..., 2] *= grasps.height[:, None, None]  # the unit-height boxes at each grasp's height
+    return lowest_finger_height(boxes, grasps.rotation, grasps.translation, up, offset) < cfg.clearance_m
 
 
 def _cloud(name: str, points: ArrayLike) -> NDArray[np.float64]:
@@ -161,6 +175,8 @@ class GraspEstimator:
             grasps = grasps[grasps.score >= inf.min_score]
         if inf.collision.enabled and len(grasps):
             grasps = grasps[~collision_mask(grasps, np.concatenate([ref_pts, aux_in_ref]), inf.collision)]
+        if inf.table.enabled and len(grasps):
+            grasps = grasps[~below_table_mask(grasps, ref_pts, inf)]
         if inf.nms.enabled:
             grasps = grasps.nms(inf.nms.translation_thresh_m, np.deg2rad(inf.nms.rotation_thresh_deg))
         return grasps.top_k(inf.top_k) if inf.top_k is not None else grasps.sorted()

@@ -25,12 +25,21 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from estimator.analysis import FingerContacts, force_closure_mu
-from estimator.boxes import BOX_CORRIDOR, BOX_INNER, BOX_LEFT, BOX_PALM, BOX_RIGHT, any_point_in_boxes, gripper_boxes
+from estimator.boxes import (
+    BOX_CORRIDOR,
+    BOX_INNER,
+    BOX_LEFT,
+    BOX_PALM,
+    BOX_RIGHT,
+    any_point_in_boxes,
+    gripper_boxes,
+    lowest_finger_height,
+)
 from estimator.config import check
 from estimator.geometry import transform_points
 from estimator.grasp import GraspSet
 from estimator.gripper import GripperConfig
-from estimator.pointcloud import voxel_first_indices
+from estimator.pointcloud import fit_table_plane, voxel_first_indices
 
 __all__ = ["ModelFreeConfig", "ModelFreeEstimator"]
 
@@ -164,38 +173,14 @@ class ModelFreeEstimator:
         return points[keep], normals[keep], table[keep], up, offset
 
     def _table(self, points: NDArray) -> tuple[NDArray[np.bool_], NDArray[np.float64], float | None]:
-        """(inliers of the dominant plane if it is large (the table), unit "up": its normal toward the
-        camera, the plane's offset: height above the table = up . p + offset).
-
-        Without a table, "up" is toward the reference camera (-z of its frame) and the offset is None.
-        """
-        # Seeded RANSAC over point triples (Open3D's threaded one is not reproducible across runs),
-        # then a least-squares refit on the inliers.
-        rng = np.random.default_rng(self.config.seed)
-        tol = self.config.table_distance_m
-        triples = points[rng.integers(0, len(points), size=(self.config.table_ransac_iterations, 3))]
-        normals = np.cross(triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0])
-        length = np.linalg.norm(normals, axis=1)
-        ok = length > 1e-9
-        normals, triples = normals[ok] / length[ok, None], triples[ok]
-        mask = np.zeros(len(points), dtype=bool)
-        if len(normals) == 0:
-            return mask, np.array([0.0, 0.0, -1.0]), None
-        inliers = np.concatenate([  # per hypothesis, in chunks that bound the (h, N) distances
-            np.count_nonzero(np.abs(np.einsum("hnj,hj->hn", points[None] - triples[c:c + 16, None, 0],
-                                              normals[c:c + 16])) < tol, axis=1)
-            for c in range(0, len(normals), 16)])
-        best = int(np.argmax(inliers))  # the first of the best, as a sequential search would keep
-        mask = np.abs((points - triples[best, 0]) @ normals[best]) < tol
-        if mask.sum() <= 0.2 * len(points):
+        """(inliers of the table plane, unit "up" toward the camera, offset: height = up . p + offset)
+        from ``pointcloud.fit_table_plane``; without a table, no inliers, "up" toward the reference
+        camera (-z of its frame) and offset None."""
+        plane = fit_table_plane(points, self.config.table_distance_m, self.config.table_ransac_iterations,
+                                self.config.seed)
+        if plane is None:
             return np.zeros(len(points), dtype=bool), np.array([0.0, 0.0, -1.0]), None
-        inliers = points[mask]
-        centre = inliers.mean(axis=0)
-        up = np.linalg.svd(inliers - centre, full_matrices=False)[2][2]
-        if up @ -centre < 0:  # the camera (origin) is above the table
-            up = -up
-        mask = np.abs((points - centre) @ up) < tol
-        return mask, up, -float(centre @ up)
+        return plane
 
     def _contact_pairs(self, points, normals, candidates, up, tree, rng):
         """Contact pairs (p0, n0, p1, n1 each (M, 3), observed (M,) bool), or None.
@@ -327,12 +312,7 @@ class ModelFreeEstimator:
         if table_offset is not None:
             # The lowest finger corner must clear the table (noise and calibration make the observed
             # table points an unreliable test this close to it).
-            fingers = boxes[:, [BOX_LEFT, BOX_RIGHT]]
-            corners = np.stack(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij"), -1).reshape(-1, 3)
-            local = np.where(corners[None, None, :, :] == 0, fingers[:, :, None, 0], fingers[:, :, None, 1])
-            up_local = np.einsum("nji,j->ni", R, up)  # "up" in each grasp frame
-            height = np.einsum("nbkj,nj->nbk", local, up_local) + (t @ up + table_offset)[:, None, None]
-            blocked |= height.min(axis=(1, 2)) < cfg.table_clearance_m
+            blocked |= lowest_finger_height(boxes, R, t, up, table_offset) < cfg.table_clearance_m
         free = np.flatnonzero(~blocked)
         holds = any_point_in_boxes(points, R[free], t[free], boxes[free][:, [BOX_INNER]], tree)
         keep = free[holds]

@@ -10,8 +10,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from estimator.cell import Box
 
-__all__ = ["cloud_from_depth", "depth_image_points", "sample_indices", "sample_points", "voxel_downsample",
-           "voxel_first_indices"]
+__all__ = ["cloud_from_depth", "depth_image_points", "fit_table_plane", "sample_indices", "sample_points",
+           "voxel_downsample", "voxel_first_indices"]
 
 
 def _intrinsics(K: ArrayLike) -> NDArray[np.float64]:
@@ -109,3 +109,45 @@ def voxel_first_indices(points: ArrayLike, voxel_m: float) -> NDArray[np.int64]:
         return np.zeros(0, dtype=np.int64)
     _, first = np.unique(_voxel_keys(p, voxel_m), return_index=True)
     return np.sort(first)
+
+
+def fit_table_plane(points: NDArray, distance_m: float, iterations: int, seed: int
+                    ) -> tuple[NDArray[np.bool_], NDArray[np.float64], float] | None:
+    """The dominant plane of a cloud in its camera frame, if it is large enough to be the table.
+
+    Seeded RANSAC over point triples (Open3D's threaded one is not reproducible across runs), then a
+    least-squares refit on the inliers.
+
+    Args:
+        points: (N, 3) cloud in the camera frame [m].
+        distance_m: inlier distance [m].
+        iterations: plane hypotheses tried.
+        seed: RANSAC seed.
+
+    Returns:
+        (inliers (N,) bool, "up" (3,): the unit normal toward the camera, offset: a point's height
+        above the table is up . p + offset [m]), or None when the best plane holds at most 20 % of
+        the points.
+    """
+    rng = np.random.default_rng(seed)
+    triples = points[rng.integers(0, len(points), size=(iterations, 3))]
+    normals = np.cross(triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0])
+    length = np.linalg.norm(normals, axis=1)
+    ok = length > 1e-9
+    normals, triples = normals[ok] / length[ok, None], triples[ok]
+    if len(normals) == 0:
+        return None
+    inliers = np.concatenate([  # per hypothesis, in chunks that bound the (h, N) distances
+        np.count_nonzero(np.abs(np.einsum("hnj,hj->hn", points[None] - triples[c:c + 16, None, 0],
+                                          normals[c:c + 16])) < distance_m, axis=1)
+        for c in range(0, len(normals), 16)])
+    best = int(np.argmax(inliers))  # the first of the best, as a sequential search would keep
+    mask = np.abs((points - triples[best, 0]) @ normals[best]) < distance_m
+    if mask.sum() <= 0.2 * len(points):
+        return None
+    inliers = points[mask]
+    centre = inliers.mean(axis=0)
+    up = np.linalg.svd(inliers - centre, full_matrices=False)[2][2]
+    if up @ -centre < 0:  # the camera (origin) is above the table
+        up = -up
+    return np.abs((points - centre) @ up) < distance_m, up, -float(centre @ up)

@@ -63,6 +63,11 @@ inference:
     collision_thresh: 0.01
     finger_width_m: 0.01
     finger_length_m: 0.06
+  table:  # drop grasps whose fingers reach below the table plane fitted to the reference cloud
+    enabled: true
+    distance_m: 0.004
+    ransac_iterations: 200
+    clearance_m: 0.0
   nms:
     enabled: true
     translation_thresh_m: 0.03

@@ -310,6 +310,30 @@ class NmsConfig:
 
 
 @dataclass(frozen=True)
+class TableFilterConfig:
+    """Drop grasps whose fingers would go into the table (the collision filter's 1 cm voxels and
+    density threshold let a fingertip a few cm into a table pass).
+
+    Attributes:
+        enabled: fit the table plane to the reference cloud (seeded RANSAC) and filter.
+        distance_m: RANSAC inlier distance [m].
+        ransac_iterations: plane hypotheses tried.
+        clearance_m: the lowest finger corner (``collision``'s gripper model) stays at least this
+            high above the plane [m]; negative allows that much penetration.
+    """
+
+    enabled: bool = True
+    distance_m: float = 0.004
+    ransac_iterations: int = 200
+    clearance_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        check(self.distance_m > 0, "distance_m", f"must be > 0, got {self.distance_m}")
+        check(self.ransac_iterations >= 1, "ransac_iterations", f"must be >= 1, got {self.ransac_iterations}")
+        check(abs(self.clearance_m) <= 0.05, "clearance_m", f"must be within +-0.05 m, got {self.clearance_m}")
+
+
+@dataclass(frozen=True)
 class InferenceConfig:
     """Pre- and post-processing around the network in :class:`estimator.inference.GraspEstimator`.
 
@@ -322,6 +346,7 @@ class InferenceConfig:
         grasp_height_m: height written into the grasps [m].
         min_score: drop grasps scoring below this; null keeps all.
         collision: model-free collision filter.
+        table: the table-plane filter (on by default; a checkpoint written without it gets it).
         nms: grasp NMS.
         top_k: keep at most this many grasps (best first); null keeps all.
     """
@@ -333,6 +358,7 @@ class InferenceConfig:
     grasp_height_m: float = 0.02
     min_score: float | None = None
     collision: CollisionConfig = field(default_factory=CollisionConfig)
+    table: TableFilterConfig = field(default_factory=TableFilterConfig)
     nms: NmsConfig = field(default_factory=NmsConfig)
     top_k: int | None = 50
 

@@ -17,12 +17,13 @@ from estimator.geometry import make_transform, rot_x, viewpoint_to_rotation
 from estimator.grasp import GraspSet
 from estimator.inference import (
     GraspEstimator,
+    below_table_mask,
     cloud_from_depth,
     collision_mask,
     sample_points,
     voxel_downsample,
 )
-from estimator.model.config import CollisionConfig, load_estimator_config
+from estimator.model.config import CollisionConfig, InferenceConfig, load_estimator_config
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "configs/estimator/tiny.yaml"
@@ -133,15 +134,21 @@ def test_same_seed_gives_the_same_random_model():
 
 def test_postprocessing_switches(est):
     ref, aux, T = _scene(np.random.default_rng(2))
+    inf = est.config.inference
     raw = est.with_inference(top_k=None, collision=CollisionConfig(enabled=False),
-                             nms=dataclasses.replace(est.config.inference.nms, enabled=False)).predict(ref, aux, T)
+                             table=dataclasses.replace(inf.table, enabled=False),
+                             nms=dataclasses.replace(inf.nms, enabled=False)).predict(ref, aux, T)
     assert len(raw) == est.config.model.seeds.num_seeds
     top3 = est.with_inference(top_k=3).predict(ref, aux, T)
     assert len(top3) <= 3
     floor = float(np.median(raw.score))
     assert np.all(est.with_inference(min_score=floor, top_k=None).predict(ref, aux, T).score >= floor)
-    collided = est.with_inference(top_k=None, nms=dataclasses.replace(est.config.inference.nms, enabled=False))
+    collided = est.with_inference(top_k=None, table=dataclasses.replace(inf.table, enabled=False),
+                                  nms=dataclasses.replace(inf.nms, enabled=False))
     assert len(collided.predict(ref, aux, T)) < len(raw)  # table points block grasps approaching through it
+    above = est.with_inference(top_k=None, collision=CollisionConfig(enabled=False),
+                               nms=dataclasses.replace(inf.nms, enabled=False))
+    assert len(above.predict(ref, aux, T)) < len(raw)  # and the table plane those reaching below it
 
 
 def test_empty_inputs_give_no_grasps(est):
@@ -179,3 +186,19 @@ def test_import_estimator_does_not_import_torch():
     assert out.stdout.split() == ["EstimatorConfig", "GraspEstimator"]
     assert set(estimator.__all__) == {"EstimatorConfig", "GraspEstimator", "load", "load_estimator",
                                       "load_estimator_config"}
+
+
+def test_the_table_filter_drops_grasps_whose_fingers_reach_below_the_table():
+    rng = np.random.default_rng(0)
+    table = np.c_[rng.uniform(-0.15, 0.15, (4000, 2)), np.full(4000, 0.6)]  # camera 0.6 m above, looking down
+    # top-down grasps (approach = camera +z), 4 cm deep, centred 1 cm and 6 cm above the table
+    down = viewpoint_to_rotation(np.array([[0.0, 0.0, 1.0]] * 2), np.zeros(2))
+    grasps = GraspSet.create(score=[0.9, 0.8], width=0.05, rotation=down, depth=0.04,
+                             translation=[[0.0, 0.0, 0.59], [0.0, 0.0, 0.54]])
+    inference = InferenceConfig()
+    assert below_table_mask(grasps, table, inference).tolist() == [True, False]
+    # no plane (too few points on one), no filtering
+    scattered = rng.uniform(-0.2, 0.2, (500, 3)) + [0.0, 0.0, 0.5]
+    assert below_table_mask(grasps, scattered, inference).tolist() == [False, False]
+    lenient = dataclasses.replace(inference, table=dataclasses.replace(inference.table, clearance_m=-0.05))
+    assert below_table_mask(grasps, table, lenient).tolist() == [False, False]
