@@ -6,6 +6,11 @@ Every run uses the config's mock world (noise and camera-mount error as configur
 scene seed replaced; the estimator is the config's, or the learned checkpoint given by
 ``--checkpoint`` (then the section of RESULTS.md is ``app_<checkpoint name>``).  Stage times are
 per cycle, averaged over all cycles of all runs: capture (moves to both views + frames), estimate, select+plan, execute.
+
+``--oracle-ranking`` is a diagnostic of the analytic mock: before planning, only the candidates the
+mock would hold (``MockWorld.analytic_grasp`` at the grasp's execution pose and opening) stay, in
+the estimator's order.  Its declutter rate is what a perfect scorer of this estimator's candidates
+would reach, the ceiling the proposals set; the gap to the plain run is what ranking loses.
 """
 
 from __future__ import annotations
@@ -18,11 +23,15 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 # Run as a script: its own folder gives _results, the repository root gives the packages.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from _results import write_section  # noqa: E402
 
+import robot_app.clutter  # noqa: E402
+from estimator.geometry import invert  # noqa: E402
 from robot_app.app_config import EstimatorSpec, load_app_config  # noqa: E402
 from robot_app.backends.registry import parse_mock  # noqa: E402
 from robot_app.session import open_session  # noqa: E402
@@ -35,16 +44,42 @@ def seed_list(text: str) -> list[int]:
     return [int(s) for s in text.split(",")]
 
 
+def oracle_selection(select, world_of):
+    """``select_candidates`` that keeps only the candidates the current mock world would hold.
+
+    ``world_of()`` gives the running session's ``MockWorld``; the order and the rejection counts
+    are the selector's own.
+    """
+    def oracle_select(grasps_base, gripper, cfg, cell, failed_base=None):
+        ranked, rejected = select(grasps_base, gripper, cfg, cell, failed_base)
+        world = world_of()
+        T_table_base = invert(world.T_base_table)
+        held = [world.analytic_grasp(T_table_base @ T_base_grasp,
+                                     float(np.clip(grasps_base.width[i], gripper.min_width_m, gripper.max_width_m)))[0]
+                for i, T_base_grasp in ranked]
+        return [c for c, ok in zip(ranked, held) if ok], rejected
+    return oracle_select
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", default="configs/app/mock_demo.yaml")
     parser.add_argument("--seeds", default="0-9", help="e.g. 0-9 or 1,4,7")
     parser.add_argument("--checkpoint", type=Path, default=None, help="run this learned checkpoint instead")
+    parser.add_argument("--oracle-ranking", action="store_true",
+                        help="diagnostic: plan only candidates the analytic mock would hold (module docstring)")
     parser.add_argument("--section", default=None,
                         help="section of RESULTS.md (default: app, or app_<checkpoint name> with --checkpoint)")
     args = parser.parse_args()
     cfg = load_app_config(args.config)
     section = args.section or ("app" if args.checkpoint is None else f"app_{args.checkpoint.stem}")
+    if args.oracle_ranking:
+        if parse_mock(cfg.mock).physics != "none":
+            parser.error("--oracle-ranking needs the analytic mock (mock.physics: none)")
+        section = args.section or f"{section}_oracle_ranking"
+        current: list = []
+        robot_app.clutter.select_candidates = oracle_selection(robot_app.clutter.select_candidates,
+                                                               lambda: current[-1])
     if args.checkpoint is not None:
         cfg = dataclasses.replace(cfg, estimator=EstimatorSpec(type="learned", checkpoint=args.checkpoint.resolve()))
     rows, stages, cycles = [], {}, 0
@@ -53,6 +88,8 @@ def main() -> int:
     t0 = time.perf_counter()
     for seed in seed_list(args.seeds):
         with open_session(cfg, run_dir=tmp / f"seed_{seed}", seed=seed, report=False) as session:
+            if args.oracle_ranking:
+                current.append(session.devices.mock_world)
             s = session.run()
         rows.append(f"| {seed} | {s.objects_at_start} | {s.successes} | {s.attempts} | {s.stop_reason} |")
         print(rows[-1], flush=True)
@@ -72,7 +109,8 @@ def main() -> int:
         f"mock: depth noise {'on' if mock.depth_noise else 'off'}, "
         f"camera-mount error {mock.mount_error_m * 1e3:.1f} mm / {mock.mount_error_deg} deg, "
         f"friction mu {mock.friction_mu}, scene {mock.scene.layout} x {mock.scene.num_objects} "
-        f"({mock.scene.object_split} objects)",
+        f"({mock.scene.object_split} objects)"
+        + ("; **oracle ranking** (only candidates the mock would hold are planned)" if args.oracle_ranking else ""),
         f"- declutter rate **{100 * dr:.1f} %** ({successes}/{objects} objects), grasp success rate "
         f"**{100 * gsr:.1f} %** ({successes}/{attempts} attempts), {len(rows)} seeded runs, "
         f"{time.perf_counter() - t0:.0f} s wall",

@@ -166,6 +166,26 @@ def test_full_pick_of_one_object_through_mock_robot_and_gripper(model, mock):
     assert shared.world.object_ids == () and shared.removed == [CUBE_ID]
 
 
+def test_the_analytic_verdict_holds_a_grasp_across_the_cube_and_nothing_else(mock):
+    """``MockWorld.analytic_grasp`` (what ``MockGripper.close`` decides by) on pick_plan's grasp."""
+    shared = mock[0]
+    z0 = shared.world.pose(CUBE_ID)[2, 3]
+    T_table_cube = shared.world.pose(CUBE_ID)
+    R = viewpoint_to_rotation([[0.0, 0.0, -1.0]], [0.0])[0]
+    yaw = np.arctan2(T_table_cube[1, 0], T_table_cube[0, 0])
+    R = R @ rot_x(-yaw + np.pi / 2)
+    tip = T_table_cube[:3, 3] + np.array([0.0, 0.0, CUBE_HALF_M - 0.015 - 0.01])  # 1 cm finger depth past the line
+    T_table_tip = np.eye(4)
+    T_table_tip[:3, :3], T_table_tip[:3, 3] = R, tip
+    holds, result = shared.analytic_grasp(T_table_tip, 0.07)
+    assert holds and result.object_id[0] == CUBE_ID and result.contact_width[0] == pytest.approx(0.05, abs=1e-3)
+    assert not shared.analytic_grasp(T_table_tip, 0.04)[0]  # opened narrower than the 5 cm cube: collides
+    beside = T_table_tip.copy()
+    beside[:3, 3] += 0.12 * R[:, 1]
+    assert not shared.analytic_grasp(beside, 0.07)[0]  # nothing between the fingers
+    assert shared.world.pose(CUBE_ID)[2, 3] == z0  # a verdict moves nothing
+
+
 def test_a_slippery_world_or_a_missed_object_leaves_it_in_place(model, tmp_path):
     cfg = MockConfig(scene_file=str(cube_scene(tmp_path / "scene.json")), depth_noise=None, friction_mu=0.05)
     shared, robot, _, gripper = make_mock_devices(cfg, model)

@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from estimator.analysis import analyze
+from estimator.analysis import GraspAnalysis, analyze
 from estimator.cell import Box
 from estimator.config import resolve_path
 from estimator.geometry import PinholeCamera, invert, make_transform
@@ -164,6 +164,22 @@ class MockWorld:
 
     def T_table_camera(self) -> NDArray[np.float64]:
         return invert(self.T_base_table) @ self.model.fk(self.q, "flange") @ self.T_flange_camera_true
+
+    def analytic_grasp(self, T_table_tip: NDArray[np.float64], opening_m: float) -> tuple[bool, GraspAnalysis]:
+        """The analytic mock's verdict on closing the gripper with its fingertip line at ``T_table_tip``.
+
+        ``T_table_tip`` (4, 4) is the grasp frame (x = approach, y = closing) at the fingertips in the
+        table frame, the fingers opened to ``opening_m`` [m].  The grasp holds when the gripper boxes
+        are collision-free, the fingers close on one object and its force-closure mu is at most
+        ``friction_mu``.  Returns (holds, the analysis of that one grasp).
+        """
+        R = T_table_tip[:3, :3]
+        t = T_table_tip[:3, 3] - self.config.grasp_depth_m * R[:, 0]
+        result = analyze(self.world.analysis_scene(), R[None], t[None], opening_m, self.config.grasp_depth_m,
+                         self.model.gripper)
+        holds = (not result.collision[0] and result.object_id[0] >= 0
+                 and 0 < result.mu[0] <= self.config.friction_mu + 1e-9)
+        return bool(holds), result
 
     def carry_held(self) -> None:
         if self.held is not None:
@@ -322,12 +338,7 @@ class MockGripper(_MockDevice, Gripper):
             s.opening_m = g.min_width_m
             return GraspResult(s.opening_m, False)
         T_table_tcp = s.T_table_tcp()
-        T_table_tip = T_table_tcp @ invert(g.T_grasp_tcp)
-        R = T_table_tip[:3, :3]
-        t = T_table_tip[:3, 3] - s.config.grasp_depth_m * R[:, 0]
-        result = analyze(s.world.analysis_scene(), R[None], t[None], s.opening_m, s.config.grasp_depth_m, g)
-        ok = (not result.collision[0] and result.object_id[0] >= 0
-              and 0 < result.mu[0] <= s.config.friction_mu + 1e-9)
+        ok, result = s.analytic_grasp(T_table_tcp @ invert(g.T_grasp_tcp), s.opening_m)
         if not ok:
             s.opening_m = g.min_width_m
             return GraspResult(s.opening_m, False)
