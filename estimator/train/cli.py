@@ -11,8 +11,13 @@ Examples:
     grasp-train ... --resume          # continue after a stop, a crash or the time budget
 
     # the single-view model of the same size: any config key can be overridden
-    grasp-train --config configs/estimator/cpu_small.yaml --set model.fusion=none --set loss.spacon=false \
+    grasp-train --config configs/estimator/cpu_small.yaml --set model.fusion=none --set loss.spacon=false \\
         --set loss.dirdis=false --data data/cpu --out runs/cpu_small_single
+
+    # fine-tune the shipped model on views like the app's (straight down + ~45 deg)
+    grasp-datagen --out data/topdown --preset topdown --workers 2
+    grasp-train --config configs/estimator/cpu_small.yaml --data data/topdown \\
+        --init checkpoints/cpu_small_crossview.pt --out runs/cpu_small_topdown --time-budget-min 45
 
     # GraspNet-1Billion on 8 GPUs (one node)
     torchrun --nproc_per_node 8 -m estimator.train.cli --config configs/estimator/paper.yaml \\
@@ -91,6 +96,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. model.fusion=none (YAML value; repeatable)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--init", type=Path, default=None, metavar="CKPT",
+                   help="fine-tune: start from this checkpoint's weights (its network must match --config's); "
+                        "optimizer and schedules start fresh")
     p.add_argument("--epochs", type=int_at_least(1), default=None, help="override train.epochs")
     p.add_argument("--max-steps", type=int_at_least(1), default=None, help="stop after this many steps in all")
     p.add_argument("--time-budget-min", type=float, default=None,
@@ -106,6 +114,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.time_budget_min is not None and not args.time_budget_min > 0:
         _parser().error(f"--time-budget-min must be > 0, got {args.time_budget_min}")
+    if args.init is not None and args.resume:
+        _parser().error("--init starts a new run and --resume continues one (its weights are in last.pt): pass one")
     from estimator.train.trainer import Trainer
 
     if args.threads is not None:
@@ -134,6 +144,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         trainer = Trainer(config, args.data, args.out, train_scenes, val_scenes, device=device, command=command)
         if args.resume:
             trainer.load_state(args.out / "last.pt")
+        elif args.init is not None:
+            trainer.init_weights(args.init)
         budget = None if args.time_budget_min is None else 60.0 * args.time_budget_min
         result = trainer.train(max_steps=args.max_steps, time_budget_s=budget)
     except (ConfigError, DatasetFileError, CheckpointError, FileNotFoundError, FileExistsError, KeyError,

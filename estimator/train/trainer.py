@@ -11,7 +11,8 @@ epoch, position in the epoch, RNG states; every ``checkpoint_every_steps``, at t
 SIGTERM/SIGINT and when the time budget runs out), ``model.pt`` (weights + config + metadata,
 what ``estimator.load`` and the app read), ``metrics.jsonl`` (train and val records),
 ``loss.png``, ``report.html`` (the curves, interactive), ``config.yaml`` and, with the optional
-``tensorboard`` package, event files in ``tb/``.  ``resume=True`` continues from ``last.pt``
+``tensorboard`` package, event files in ``tb/``.  :meth:`Trainer.init_weights` (``grasp-train
+--init``) starts a run from another checkpoint's weights (fine-tuning).  ``resume=True`` continues from ``last.pt``
 exactly: the same batches in the same order with the same random draws, so on CPU the losses
 after a resume equal those of an uninterrupted run.
 
@@ -50,7 +51,7 @@ from estimator.data.reader import GraspNetReader
 from estimator.evaluate import EvalConfig, SplitResult, check_model_files, evaluate_scenes
 from estimator.inference import GraspEstimator
 from estimator.io import atomic_write, atomic_write_text
-from estimator.model.checkpoint import CheckpointError, check_finite, save_checkpoint
+from estimator.model.checkpoint import CheckpointError, check_finite, load_checkpoint, save_checkpoint
 from estimator.model.config import EstimatorConfig
 from estimator.model.losses import GraspLabels, LossTerms, assign_seed_labels, compute_loss
 from estimator.model.network import CrossViewGraspNet
@@ -117,6 +118,14 @@ def val_frames(reader: GraspNetReader, scenes: list[int], count: int) -> list[tu
 def _resumable(config: dict[str, Any]) -> dict[str, Any]:
     """The part of a config dict a resume must match: everything but ``train.epochs``."""
     return config | {"train": {k: v for k, v in config["train"].items() if k != "epochs"}}
+
+
+def _flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested config dict as {"a.b.c": leaf}."""
+    out: dict[str, Any] = {}
+    for k, v in tree.items():
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+    return out
 
 
 def _weights_sha256(model: nn.Module) -> str:
@@ -199,7 +208,21 @@ class Trainer:
         self.scaler = torch.amp.GradScaler("cuda", enabled=train.amp == "fp16" and self.device.type == "cuda")
         self.step = 0
         self.wall_s = 0.0
+        self.init_from: str | None = None
         self._tb = None
+
+    def init_weights(self, path: Path) -> None:
+        """Start from the weights of the checkpoint at ``path`` (fine-tuning); the optimizer, the
+        schedules and the step count start fresh.  Its model config must equal this run's."""
+        checkpoint = load_checkpoint(path)
+        ours, theirs = _flat(to_dict(self.config.model)), _flat(to_dict(checkpoint.config.model))
+        differ = sorted(k for k in ours.keys() | theirs.keys() if ours.get(k) != theirs.get(k))
+        if differ:
+            shown = ", ".join(f"model.{k} ({theirs.get(k)!r} there, {ours.get(k)!r} here)" for k in differ[:4])
+            more = f" and {len(differ) - 4} more" if len(differ) > 4 else ""
+            raise CheckpointError(f"{path}: its network differs from --config's: {shown}{more}")
+        self.net.load_state_dict(checkpoint.model.state_dict())
+        self.init_from = str(path)
 
     # -- schedules ----------------------------------------------------------------------
     def _lr_factor(self, step: int) -> float:
@@ -245,6 +268,7 @@ class Trainer:
             "scaler": self.scaler.state_dict(),
             "step": self.step,
             "wall_s": self.wall_s,
+            "init_from": self.init_from,
             "generator": self.generator.get_state(),
             "torch_rng": torch.get_rng_state(),
         }
@@ -280,6 +304,7 @@ class Trainer:
         self.scaler.load_state_dict(state["scaler"])
         self.step = int(state["step"])
         self.wall_s = float(state["wall_s"])
+        self.init_from = state.get("init_from")
         self.generator.set_state(state["generator"])
         torch.set_rng_state(state["torch_rng"])
         self._truncate_metrics()
@@ -441,6 +466,8 @@ class Trainer:
             "final_loss": {k: round(v, 5) for k, v in result.last_loss.items()},
             "world_size": self.world, "date": time.strftime("%Y-%m-%d", time.gmtime()),
         }
+        if self.init_from is not None:
+            metadata["init_from"] = self.init_from
         save_checkpoint(self.out / "model.pt", self.net, self.config, metadata)
         summary = dataclasses.asdict(result) | {"weights_sha256_per_rank": hashes, "world_size": self.world}
         atomic_write_text(self.out / "summary.json", json.dumps(summary, indent=2))

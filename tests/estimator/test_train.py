@@ -251,3 +251,31 @@ def test_grasp_train_bad_input_is_one_line_and_exit_2(tmp_path, capsys, case):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("grasp-train: error:")
     assert {"exists": "--resume", "no_state": "no ", "corrupt": "cannot read"}[case] in err[0]
+
+
+def test_init_fine_tunes_from_a_checkpoints_weights_and_records_it(tmp_path, capsys):
+    from estimator.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+    from estimator.model.network import CrossViewGraspNet
+
+    cfg = _config()
+    torch.manual_seed(123)  # other weights than the trainer's own seeded initialisation
+    source = CrossViewGraspNet(cfg.model)
+    path = save_checkpoint(tmp_path / "start.pt", source, cfg)
+    trainer = Trainer(cfg, mini_root(), tmp_path / "run", _train_scenes(), [])
+    assert not all(torch.equal(trainer.net.state_dict()[k], v) for k, v in source.state_dict().items())
+    trainer.init_weights(path)
+    for name, tensor in source.state_dict().items():
+        assert torch.equal(trainer.net.state_dict()[name], tensor), name
+    assert trainer.step == 0
+    trainer.train(max_steps=1)
+    assert load_checkpoint(tmp_path / "run" / "model.pt").metadata["init_from"] == str(path)
+
+    other = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, fusion="none"))
+    with pytest.raises(CheckpointError, match=r"model\.fusion \('post' there, 'none' here\)"):
+        Trainer(other, mini_root(), tmp_path / "other", _train_scenes(), []).init_weights(path)
+
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--config", str(TINY), "--data", str(mini_root()), "--out", str(tmp_path / "run"),
+                  "--init", str(path), "--resume"])
+    assert exc.value.code == 2 and "--init starts a new run" in capsys.readouterr().err
