@@ -84,6 +84,10 @@ SKIPPED: dict[str, str] = {
     "grasp-train --config configs/estimator/cpu_small.yaml --set model.fusion=none --set loss.spacon=false "
     "--set loss.dirdis=false --data data/cpu --splits configs/data/cpu.yaml --out runs/cpu_small_single "
     "--threads 1 --time-budget-min 75": _CPU_DATA + " and 75 min of training",
+    "grasp-datagen --out data/topdown --preset topdown --workers 2": "about 18 min on 2 cores",
+    "grasp-train --config configs/estimator/cpu_small.yaml --data data/topdown --splits configs/data/topdown.yaml "
+    "--init checkpoints/cpu_small_crossview.pt --set train.lr=0.0005 --out runs/cpu_small_topdown --threads 2 "
+    "--time-budget-min 45": "needs data/topdown and 45 min of training",
     "grasp-predict --checkpoint checkpoints/cpu_small_crossview.pt --data data/cpu --splits configs/data/cpu.yaml "
     "--split test_seen --out runs/dump_seen": _CPU_DATA,
     "grasp-eval --dump runs/dump_seen --data data/cpu --splits configs/data/cpu.yaml --split test_seen": _CPU_DATA,
@@ -91,7 +95,8 @@ SKIPPED: dict[str, str] = {
     "--data /data/graspnet --out runs/paper --device cuda": "needs 8 GPUs and GraspNet-1Billion",
     # usage summaries of the command table: the runnable forms are above
     "hand-eye-calibrate board / run / solve": "usage summary",
-    "grasp-datagen --out DIR --preset mini\\|cpu\\|full": "usage summary (`grasp-datagen --out data/mini ...` runs)",
+    "grasp-datagen --out DIR --preset mini\\|cpu\\|topdown\\|full":
+        "usage summary (`grasp-datagen --out data/mini ...` runs)",
     "grasp-eval --dump DIR --data DIR": "usage summary (`grasp-eval --dump runs/dump ...` runs)",
     "grasp-train --config C --data DIR --out DIR": "usage summary",
     "grasp-predict --checkpoint C --data DIR --split S --out DUMP": "usage summary",

@@ -36,7 +36,7 @@ def _parse_shard(text: str) -> tuple[int, int]:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="grasp-datagen", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", required=True, type=Path, help="dataset root to write (or finish)")
-    parser.add_argument("--preset", default="mini", help="mini | cpu | full, or a preset YAML path")
+    parser.add_argument("--preset", default="mini", help="mini | cpu | topdown | full, or a preset YAML path")
     parser.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     parser.add_argument("--shard", type=_parse_shard, default=(0, 1), help="i/n: scenes with id %% n == i")
     parser.add_argument("--force", action="store_true",
