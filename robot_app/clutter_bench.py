@@ -12,7 +12,7 @@ by a second copy of the reference view (the control: ``T_ref_aux`` = identity, s
 cross-view row over it comes from the second view, not from the fusion network); cross-view with
 the aux view chosen every cycle among the reachable candidates by how much of the reference view's
 occluded volume it would see (``observation.aux_choice: occlusion``, beyond the paper, which fixes
-its aux pose).
+its aux pose); the cross-view model fine-tuned on top-down views (``cpu_small_topdown``).
 
 Each round is a scene of 5 novel objects generated with physics (``sim.physics.generate_physics_scene``,
 "pile" or "packed", seeded by ``1000 * seed + round``), cleared by the real app loop
@@ -73,8 +73,10 @@ __all__ = ["BenchRun", "main", "run_benchmark"]
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = REPO / "configs" / "app" / "mock_demo.yaml"
-#: The default learned rows: the shipped checkpoints (single-view, pre-fusion, cross-view).
-SHIPPED = tuple(REPO / "checkpoints" / f"cpu_small_{name}.pt" for name in ("single", "prefusion", "crossview"))
+#: The default learned rows: the shipped checkpoints (single-view, pre-fusion, cross-view, its top-down fine-tune).
+SHIPPED = tuple(REPO / "checkpoints" / f"cpu_small_{name}.pt"
+                for name in ("single", "prefusion", "crossview", "topdown"))
+CONTROLLED = SHIPPED[2]  # the controls run on the cross-view row trained on the cpu preset alone
 OBJECTS_PER_ROUND = 5
 RESULTS_SECTION = "clutter_bench"
 RESULTS_CHART = REPO / "benchmarks" / "clutter_bench.png"  # beside RESULTS.md, written with its section
@@ -520,7 +522,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         args.rounds, args.seeds, args.layouts = 1, str(_seeds(args.seeds)[0]), "pile"
     args.controlled = None
     if not args.quick and not args.checkpoint:
-        args.checkpoint, args.controlled = list(SHIPPED), [SHIPPED[-1]]  # the controls of the cross-view row
+        args.checkpoint, args.controlled = list(SHIPPED), [CONTROLLED]
         args.aux_copy_control = args.aux_choice_row = True
     missing = [str(c) for c in args.checkpoint if not c.is_file()]
     if missing:

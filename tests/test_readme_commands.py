@@ -64,7 +64,7 @@ SKIPPED: dict[str, str] = {
     "make test": "runs this test (and the whole suite)",
     "make setup": "installs packages (network); tests/test_makefile_setup.py runs it against stub commands",
     "make bench": "the benchmarks, about 30 min",
-    "make bench-clutter": "the physics clutter-removal benchmark: 6 rows x 30 scenes, about 11 min on 2 cores",
+    "make bench-clutter": "the physics clutter-removal benchmark: 7 rows x 30 scenes, about 14 min on 2 cores",
     ".ci/run": "`make test` in a fresh clone",
     "pytest -m hardware": "needs the lab robot and camera",
     "python benchmarks/app.py": "a benchmark over ten seeds (minutes); `make bench` runs it",

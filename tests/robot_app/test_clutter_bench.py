@@ -54,11 +54,11 @@ def test_the_default_rows_are_the_shipped_estimators_and_the_cross_view_controls
                       seed=0, controlled=args.controlled)
     assert [r.name for r in rows] == [
         "model_free", "cpu_small_single", "cpu_small_prefusion", "cpu_small_crossview",
-        "cpu_small_crossview+aux_copy", "cpu_small_crossview+aux_occlusion"]
+        "cpu_small_crossview+aux_copy", "cpu_small_crossview+aux_occlusion", "cpu_small_topdown"]
     by_name = {r.name: r for r in rows}
     assert by_name["cpu_small_crossview+aux_copy"].aux_copy
     assert by_name["cpu_small_crossview+aux_occlusion"].aux_choice == "occlusion"
-    assert all(r.aux_choice == "first_reachable" and not r.aux_copy for r in rows[:4])
+    assert all(r.aux_choice == "first_reachable" and not r.aux_copy for r in [*rows[:4], rows[-1]])
     # with --checkpoint, the controls go to every two-view checkpoint and never to a single-view one
     single, pre = SHIPPED[0], SHIPPED[1]
     rows = bench_rows([single, pre], aux_copy_control=True, aux_choice_row=False, seed=0)
