@@ -42,8 +42,10 @@ def run_against_fake(tmp_path, protocol: str, fault: Fault | None, state: str | 
     cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"), stop=StopConfig(max_attempts=1))
     model = RobotModel.from_config(cfg.robot_config)
     mock = make_devices(cfg, model)
-    home_deg = tuple(np.rad2deg(model.home_q))
-    with FakeDobotController(protocol, q_deg=home_deg, enabled=True, joint_speed_deg_s=3000.0,
+    # The arm starts 15 deg of base rotation away from home, so HOME is a real motion: from home itself
+    # its one MovJ could finish before a fault scheduled on it lands, which then showed in MOVE_REF.
+    start_deg = tuple(np.rad2deg(model.home_q) + np.array([15.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    with FakeDobotController(protocol, q_deg=start_deg, enabled=True, joint_speed_deg_s=3000.0,
                              gripper=FakeAG95(object_width_m=0.05)) as fake:
         robot = DobotCR5Robot(fake.robot_config(execution="movj"))
         gripper = DobotAG95Gripper(robot, AG95GripperConfig(init_timeout_s=2.0, poll_period_s=0.005))
