@@ -23,8 +23,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 # Run as a script: its own folder gives _results, the repository root gives the packages.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -54,8 +52,7 @@ def oracle_selection(select, world_of):
         ranked, rejected = select(grasps_base, gripper, cfg, cell, failed_base)
         world = world_of()
         T_table_base = invert(world.T_base_table)
-        held = [world.analytic_grasp(T_table_base @ T_base_grasp,
-                                     float(np.clip(grasps_base.width[i], gripper.min_width_m, gripper.max_width_m)))[0]
+        held = [world.analytic_grasp(T_table_base @ T_base_grasp, gripper.opening_for(grasps_base.width[i]))[0]
                 for i, T_base_grasp in ranked]
         return [c for c, ok in zip(ranked, held) if ok], rejected
     return oracle_select

@@ -82,6 +82,11 @@ class GripperConfig:
         """(4, 4) TCP pose in the grasp frame."""
         return self._T_grasp_tcp.copy()
 
+    def opening_for(self, width_m: float | None) -> float:
+        """The opening [m] the gripper takes when asked for ``width_m``: clamped to
+        [min_width_m, max_width_m]; None = fully open."""
+        return self.max_width_m if width_m is None else float(np.clip(width_m, self.min_width_m, self.max_width_m))
+
     def finger_base_x(self, depth_m: NDArray[np.float64] | float) -> NDArray[np.float64]:
         """x of the finger bases (palm front face) for grasp depth(s) [m]."""
         d = np.asarray(depth_m, dtype=np.float64)

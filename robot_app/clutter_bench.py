@@ -76,7 +76,8 @@ DEFAULT_CONFIG = REPO / "configs" / "app" / "mock_demo.yaml"
 #: The default learned rows: the shipped checkpoints (single-view, pre-fusion, cross-view, its top-down fine-tune).
 SHIPPED = tuple(REPO / "checkpoints" / f"cpu_small_{name}.pt"
                 for name in ("single", "prefusion", "crossview", "topdown"))
-CONTROLLED = SHIPPED[2]  # the controls run on the cross-view row trained on the cpu preset alone
+#: The controls run on the cross-view row trained on the cpu preset alone.
+CONTROLLED = REPO / "checkpoints" / "cpu_small_crossview.pt"
 OBJECTS_PER_ROUND = 5
 RESULTS_SECTION = "clutter_bench"
 RESULTS_CHART = REPO / "benchmarks" / "clutter_bench.png"  # beside RESULTS.md, written with its section

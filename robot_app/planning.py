@@ -502,8 +502,7 @@ def plan_grasp(
         if points.ndim != 2 or points.shape[1] != 3:
             raise ValueError(f"scene_points_base must be (N, 3), got shape {points.shape}")
 
-    g = model.gripper
-    open_width = g.max_width_m if open_width_m is None else float(np.clip(open_width_m, g.min_width_m, g.max_width_m))
+    open_width = model.gripper.opening_for(open_width_m)
     T_tcp = model.grasp_to_tcp(T_grasp)
     failure = _pose_below_table(T_tcp, model)
     if failure is not None:

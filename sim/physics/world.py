@@ -395,7 +395,7 @@ class PhysicsWorld:
         self.reset_hand(self._park_hand_pose() @ self._T_grasp_tcp)
 
     def _half_width(self, width_m: float) -> float:
-        return 0.5 * float(np.clip(width_m, self.gripper.min_width_m, self.gripper.max_width_m))
+        return 0.5 * self.gripper.opening_for(width_m)
 
     def move_tcp(self, T_table_tcp: ArrayLike, duration_s: float, stop_on_contact: bool = False) -> bool:
         """Move the TCP target from where it is to ``T_table_tcp`` in ``duration_s`` of simulated time.
@@ -446,7 +446,7 @@ class PhysicsWorld:
         """Current distance between the finger pads [m], read like the gripper's own sensor: within
         [min_width_m, max_width_m] (squeezing nothing, the soft joint limit gives ~1 mm under the force limit)."""
         width = float(self.data.qpos[self._finger_qadr].sum())
-        return float(np.clip(width, self.gripper.min_width_m, self.gripper.max_width_m))
+        return self.gripper.opening_for(width)
 
     def _contact_pairs(self) -> NDArray[np.int64]:
         n = self.data.ncon

@@ -131,3 +131,12 @@ def test_every_yaml_under_configs_loads():
         owner = next((f for (d, pattern), f in loaders.items() if d == folder and path.match(pattern)), None)
         assert owner is not None, f"{path} has no registered loader in this test"
         owner(path)
+
+
+def test_the_gripper_takes_a_requested_opening_within_its_stroke():
+    from estimator.gripper import load_gripper
+
+    g = load_gripper(str(REPO / "configs" / "gripper" / "ag95.yaml"))
+    assert g.opening_for(None) == g.max_width_m == 0.095
+    assert g.opening_for(0.05) == 0.05
+    assert g.opening_for(0.12) == 0.095 and g.opening_for(-0.01) == g.min_width_m == 0.0

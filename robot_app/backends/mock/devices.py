@@ -321,8 +321,7 @@ class MockGripper(_MockDevice, Gripper):
                 s.world.remove_object(s.held)
                 s.removed.append(s.held)
             s.held = s.T_tcp_held = s.T_table_held_origin = None
-        g = s.model.gripper
-        s.opening_m = g.max_width_m if width_m is None else float(np.clip(width_m, g.min_width_m, g.max_width_m))
+        s.opening_m = s.model.gripper.opening_for(width_m)
 
     def close(self, timeout_s: float = 5.0) -> GraspResult:
         self._require_connected()
