@@ -16,7 +16,7 @@ class AlignedGroup:
 
     Attributes:
         local: (B, M, K, 3) averaged gripper-frame coordinates [m].
-        features: (B, M, K, C) averaged point features.
+        features: (B, M, K, C') averaged values: the point features, or the values passed for them.
         valid: (B, M, K) bool: both slots are valid and the pair passed the overlap gate
             (within the distance bound and, when asked, a mutual best match).
         match: (B, M, K) int64, the aux slot matched to each reference slot.
@@ -39,6 +39,8 @@ def similarity_align(
     length_scale_m: float,
     max_distance_m: float = float("inf"),
     mutual: bool = False,
+    ref_values: torch.Tensor | None = None,
+    aux_values: torch.Tensor | None = None,
 ) -> AlignedGroup:
     """Match every reference neighbour i to the aux neighbour j maximising
 
@@ -59,6 +61,9 @@ def similarity_align(
         length_scale_m: coordinate scale [m].
         max_distance_m: largest distance of an overlap pair [m].
         mutual: keep mutual best matches only.
+        ref_values, aux_values: (B, M, K, C') what is averaged in place of the features (both or
+            neither).  The average is affine, so the features' token projections give the projection
+            of the averaged features at a fraction of the cost (C' = token width < C).
     """
     with torch.no_grad():
         d2 = torch.cdist(ref_local / length_scale_m, aux_local / length_scale_m) ** 2  # (B, M, K, K)
@@ -73,11 +78,15 @@ def similarity_align(
             back = score.argmax(dim=-2)  # (B, M, K): each aux slot's best reference slot
             slot = torch.arange(ref_local.shape[2], device=match.device)
             valid &= torch.gather(back, 2, match) == slot
-    aux_f = torch.gather(aux_features, 2, match.unsqueeze(-1).expand_as(ref_features))
+    if (ref_values is None) != (aux_values is None):
+        raise ValueError("pass both ref_values and aux_values or neither")
+    if ref_values is None:
+        ref_values, aux_values = ref_features, aux_features
+    aux_v = torch.gather(aux_values, 2, match.unsqueeze(-1).expand_as(ref_values))
     aux_p = torch.gather(aux_local, 2, match.unsqueeze(-1).expand_as(ref_local))
     return AlignedGroup(
         local=0.5 * (ref_local + aux_p),
-        features=0.5 * (ref_features + aux_f),
+        features=0.5 * (ref_values + aux_v),
         valid=valid,
         match=match,
     )

@@ -78,20 +78,26 @@ class CrossViewFusion(nn.Module):
         Returns:
             (B, M, token_dim) fused seed features.
         """
-        groups = [self._group(ref_xyz, ref_features, seed_xyz, rotations, generator)]
+        # (local, tokens, valid) per group; features go to the token width as soon as they are grouped, so no
+        # (B, M, K, C) tensor is held past its projection (C = 512 at the paper's size)
+        ref_local, ref_feats, ref_valid = self._group(ref_xyz, ref_features, seed_xyz, rotations, generator)
+        ref = (ref_local, self.token_proj(ref_feats), ref_valid)
+        groups = [ref]
         if self.config.aux_view:
-            if aux_xyz is None:
-                local, feats, valid = groups[0]
-                aux = (torch.zeros_like(local), torch.zeros_like(feats), torch.zeros_like(valid))
+            if aux_xyz is None:  # no aux view: empty, masked aux and overlap groups
+                aux = ovl = (torch.zeros_like(ref[0]), torch.zeros_like(ref[1]), torch.zeros_like(ref[2]))
             else:
-                aux = self._group(aux_xyz, aux_features, seed_xyz, rotations, generator)
-            groups.append(aux)
-            if self.use_overlap:
-                ovl = similarity_align(*groups[0], *aux, self.config.lambda_feat, self.cylinder.radius_m,
-                                       self.config.overlap_max_distance_m, self.config.overlap_mutual)
-                groups.insert(0, (ovl.local, ovl.features, ovl.valid))
-        # each group's C-wide features are projected to the token width before the groups are stacked,
-        # so no (B, M, G, K, C) tensor is ever held (C = 512 at the paper's size)
-        tokens = torch.stack([self.token_proj(feats) + self.pos_embed(local) for local, feats, _ in groups], dim=2)
+                aux_local, aux_feats, aux_valid = self._group(aux_xyz, aux_features, seed_xyz, rotations, generator)
+                aux = (aux_local, self.token_proj(aux_feats), aux_valid)
+                if self.use_overlap:
+                    # matched on the features; the projection is affine, so an overlap token's projection
+                    # is the average of its pair's projections
+                    aligned = similarity_align(ref_local, ref_feats, ref_valid, aux_local, aux_feats, aux_valid,
+                                               self.config.lambda_feat, self.cylinder.radius_m,
+                                               self.config.overlap_max_distance_m, self.config.overlap_mutual,
+                                               ref_values=ref[1], aux_values=aux[1])
+                    ovl = (aligned.local, aligned.features, aligned.valid)
+            groups = ([ovl] if self.use_overlap else []) + [ref, aux]
+        tokens = torch.stack([proj + self.pos_embed(local) for local, proj, _ in groups], dim=2)
         mask = torch.stack([valid for _, _, valid in groups], dim=2)  # (B, M, G, K)
         return self.mixer(self.seed_proj(seed_features), tokens, mask)

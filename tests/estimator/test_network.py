@@ -246,6 +246,22 @@ def test_alignment_recovers_correspondences_of_noise_free_copies():
     assert out.valid.all()
 
 
+def test_alignment_averages_projected_values_like_the_projection_of_averaged_features():
+    rng = np.random.default_rng(1)
+    B, M, K, C = 1, 4, 8, 16
+    local = [torch.tensor(rng.uniform(-0.04, 0.04, (B, M, K, 3)), dtype=torch.float64) for _ in range(2)]
+    feats = [torch.tensor(rng.normal(size=(B, M, K, C)), dtype=torch.float64) for _ in range(2)]
+    valid = torch.ones(B, M, K, dtype=torch.bool)
+    proj = torch.nn.Linear(C, 5).double()
+    plain = similarity_align(local[0], feats[0], valid, local[1], feats[1], valid, 1.0, 0.05)
+    projected = similarity_align(local[0], feats[0], valid, local[1], feats[1], valid, 1.0, 0.05,
+                                 ref_values=proj(feats[0]), aux_values=proj(feats[1]))
+    assert torch.equal(projected.match, plain.match) and projected.features.shape == (B, M, K, 5)
+    torch.testing.assert_close(projected.features.detach(), proj(plain.features).detach())
+    with pytest.raises(ValueError, match="both"):
+        similarity_align(local[0], feats[0], valid, local[1], feats[1], valid, 1.0, 0.05, ref_values=feats[0])
+
+
 def test_alignment_ignores_invalid_aux_slots_and_empty_aux_groups():
     ref = torch.zeros(1, 1, 2, 3)
     aux = torch.tensor([[[[0.0, 0, 0], [0.001, 0, 0]]]])
