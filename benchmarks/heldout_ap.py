@@ -7,7 +7,10 @@ For every checkpoint and split (default test_seen and test_novel) it predicts th
 every scene (``--anns``; the aux view drawn uniformly among the scene's other views with
 ``--seed``, the paper's protocol, so every checkpoint sees the same pairs), scores the dumps with
 the project's AP evaluator and writes the table to the ``heldout_ap`` section of RESULTS.md:
-AP, AP0.8, AP0.4 in percent, and the mean ``predict`` time per frame.
+AP, AP0.8, AP0.4 in percent, and the mean ``predict`` time per frame.  With the AP goes its standard
+error over the split's scenes (the views of one scene are correlated) and, from the second checkpoint
+on, the paired difference to the first one on the same frames with its standard error: a gap within
+about two standard errors is inside what the choice of test scenes can explain.
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -43,6 +48,7 @@ def main() -> int:
     splits, _ = resolve_splits(args.splits, args.data)
     reader = GraspNetReader(args.data)
     rows = []
+    first: dict[str, dict[int, float]] = {}  # split -> the first checkpoint's per-scene AP
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="crossgrasp-heldout-") as tmp:
         for ckpt in args.checkpoint:
@@ -56,7 +62,14 @@ def main() -> int:
                                           cfg=EvalConfig(contact_model=args.contact_model))
                 r = SplitResult(split, results)
                 per_frame = sum(t["seconds"] for t in timing) / len(timing)
-                rows.append(f"| `{ckpt.name}` | {split} | {len(results)} | {100 * r.ap:.2f} | "
+                scene_ap = r.scene_ap()
+                first.setdefault(split, scene_ap)
+                gap = "-"
+                if ckpt != args.checkpoint[0]:
+                    diff = [scene_ap[s] - first[split][s] for s in scene_ap]
+                    gap = f"{100 * np.mean(diff):+.2f} +- {100 * _standard_error(diff):.2f}"
+                rows.append(f"| `{ckpt.name}` | {split} | {len(results)} | {100 * r.ap:.2f} +- "
+                            f"{100 * _standard_error(list(scene_ap.values())):.2f} | {gap} | "
                             f"{100 * r.ap_at(0.8):.2f} | {100 * r.ap_at(0.4):.2f} | {per_frame:.3f} |")
                 print(rows[-1], flush=True)
     lines = [
@@ -64,13 +77,21 @@ def main() -> int:
         f"scene's other views (seed {args.seed}); force-closure contacts: {args.contact_model}; "
         f"{time.perf_counter() - t0:.0f} s wall",
         "",
-        "| checkpoint | split | frames | AP | AP0.8 | AP0.4 | predict [s/frame] |",
-        "|---|---|---|---|---|---|---|",
+        f"- AP +- its standard error over the split's scenes; AP - first = the paired difference to "
+        f"`{args.checkpoint[0].name}` on the same frames, +- its standard error over scenes",
+        "",
+        "| checkpoint | split | frames | AP | AP - first | AP0.8 | AP0.4 | predict [s/frame] |",
+        "|---|---|---|---|---|---|---|---|",
         *rows,
     ]
     print("\n".join(lines))
     write_section("heldout_ap", lines)
     return 0
+
+
+def _standard_error(values: list[float]) -> float:
+    """Standard error of the mean of ``values`` (0 for fewer than two)."""
+    return float(np.std(values, ddof=1) / np.sqrt(len(values))) if len(values) > 1 else 0.0
 
 
 if __name__ == "__main__":

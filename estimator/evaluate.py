@@ -148,6 +148,14 @@ class SplitResult:
     def ap_per_mu(self) -> list[float]:
         return [self.ap_at(mu) for mu in self.frictions]
 
+    def scene_ap(self) -> dict[int, float]:
+        """AP of each scene's frames (scene id -> fraction): the units for a standard error, since the
+        views of one scene are not independent."""
+        by_scene: dict[int, list[float]] = {}
+        for f in self.frames:
+            by_scene.setdefault(f.scene, []).append(float(f.accuracy.mean()))
+        return {scene: float(np.mean(v)) for scene, v in sorted(by_scene.items())}
+
 
 def frame_precision(mu_sorted: NDArray, top_k: int, frictions: Sequence[float]) -> NDArray[np.float64]:
     """(top_k, F) precision: acc[k-1, f] = #{i <= k : 0 < mu_i <= frictions[f]} / k.

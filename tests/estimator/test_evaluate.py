@@ -43,6 +43,15 @@ def test_ap_columns():
     assert split.ap_at(0.4) == 0.0
 
 
+def test_scene_ap_averages_each_scenes_frames():
+    def frame(scene, ann, value):
+        return FrameResult(scene, ann, np.full((50, 6), value), np.zeros(0), 0, 0, 0, 0)
+
+    split = SplitResult("s", [frame(4, 0, 0.2), frame(2, 0, 1.0), frame(4, 8, 0.6)])
+    assert split.scene_ap() == pytest.approx({2: 1.0, 4: 0.4})
+    assert list(split.scene_ap()) == [2, 4]
+
+
 # --- on generated frames -------------------------------------------------------------------
 def _ground_truth(reader, scene, ann):
     return reader.labelled_grasps(scene, ann)
