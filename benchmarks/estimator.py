@@ -12,11 +12,11 @@ the network forward pass alone (wall time, default torch threads), and on CPU al
 process CPU time of ``predict`` on one thread, which hardly depends on the load of this
 shared machine, and that time by stage (backbone, heads, FPS, grouping, alignment, token
 embedding, attention or crop MLP, grasp head, decode, collision filter, the rest).  As a
-same-run reference it also times the single-view
-network (``fusion: none``) of the same size, its calls interleaved with the two-view ones so
-both see the same machine load.  Memory, in a fresh process per network: the peak of one
-predict call above the process with the model loaded (max RSS on CPU,
-``torch.cuda.max_memory_allocated`` on CUDA).
+same-run reference it also times the single-view network (``fusion: none``) of the same size and
+the two-view network with two attention rounds (``post_L2``), all calls interleaved so that they
+see the same machine load.  Memory, in a fresh process per network: the peak of one predict call
+above the process with the model loaded (max RSS on CPU, ``torch.cuda.max_memory_allocated`` on
+CUDA).
 """
 
 from __future__ import annotations
@@ -78,14 +78,22 @@ def _rss_mb() -> float:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
-def _estimator(config_name: str, fusion: str, device: str):
+# Networks timed per config: name -> (fusion, cross_view overrides).  ``post_L2`` is the two-view network with
+# the configs' former two attention rounds (issue 12's "before"; the paper's Eq. 8 shows one SA + CA round).
+NETWORKS = {"post": ("post", {}), "none": ("none", {}), "post_L2": ("post", {"num_rounds": 2})}
+
+
+def _estimator(config_name: str, network: str, device: str):
     import torch
 
     from estimator.inference import GraspEstimator
     from estimator.model.config import load_estimator_config
 
     cfg = load_estimator_config(ROOT / "configs/estimator" / f"{config_name}.yaml")
-    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, fusion=fusion))
+    fusion, overrides = NETWORKS[network]
+    model = dataclasses.replace(cfg.model, fusion=fusion,
+                                cross_view=dataclasses.replace(cfg.model.cross_view, **overrides))
+    cfg = dataclasses.replace(cfg, model=model)
     est = GraspEstimator.from_config(cfg, seed=0, device=device)
     with torch.no_grad():
         est.model.graspable.conv.bias.copy_(torch.tensor([-50.0, 50.0, 50.0]))
@@ -95,11 +103,11 @@ def _estimator(config_name: str, fusion: str, device: str):
 
 
 def _time_child(config_name: str, device: str, runs: int, queue) -> None:
-    """Median predict / forward times of the post and none networks, calls interleaved so that
-    both see the same machine load."""
+    """Median predict / forward times of the NETWORKS, calls interleaved so that all see the same
+    machine load."""
     import torch
 
-    ests = {f: _estimator(config_name, f, device) for f in ("post", "none")}
+    ests = {f: _estimator(config_name, f, device) for f in NETWORKS}
     n = ests["post"].config.inference.num_points
     ref, aux, T = tabletop(np.random.default_rng(0), n)
     dev = torch.device(device)
@@ -119,7 +127,7 @@ def _time_child(config_name: str, device: str, runs: int, queue) -> None:
                 times[fusion, "predict"].append(time.perf_counter() - t)
                 sync()
                 t = time.perf_counter()
-                est.model(*net_in) if fusion == "post" else est.model(net_in[0])
+                est.model(*net_in) if NETWORKS[fusion][0] == "post" else est.model(net_in[0])
                 sync()
                 times[fusion, "forward"].append(time.perf_counter() - t)
     if device == "cpu":
@@ -177,7 +185,7 @@ def _timed(acc: dict[str, float], stage: str, fn):
 
 
 def _breakdown_child(config_name: str, runs: int, queue) -> None:
-    """1-thread CPU time of each stage of predict (median over runs), for the post and none networks.
+    """1-thread CPU time of each stage of predict (median over runs), for each of the NETWORKS.
 
     Each stage's function is wrapped with a process-time counter; "other" is the rest of predict
     (crop, point sampling, NMS, top-k, glue)."""
@@ -190,7 +198,7 @@ def _breakdown_child(config_name: str, runs: int, queue) -> None:
 
     torch.set_num_threads(1)
     out = {}
-    for fusion in ("post", "none"):
+    for fusion in NETWORKS:
         est = _estimator(config_name, fusion, "cpu")
         ref, aux, T = tabletop(np.random.default_rng(0), est.config.inference.num_points)
         roots = {"model": est.model, "network": network, "fusion_module": fusion_module, "grouping": grouping,
@@ -264,15 +272,16 @@ def main() -> None:
     for device in devices:
         for name in ("cpu_small", "paper"):
             pair = _child(_time_child, name, device, args.runs)
-            for fusion in ("post", "none"):
+            for fusion in NETWORKS:
                 pair[fusion]["memory_mb"] = _child(_memory_child, name, device, fusion)
                 print(json.dumps(pair[fusion]))
                 rows.append(pair[fusion])
     lines = [
         "Random weights; graspable head biased so every point is a seed candidate (full seed count), widths ~6 cm.",
         "Synthetic tabletop, ref view 0.6 m above, aux view to the side; median of "
-        f"{args.runs} calls after a warm-up, post and none calls interleaved. `post` = two-view cross-view network, "
-        "`none` = single-view GSNet network of the same size on the ref view (same-run reference). predict = crop + "
+        f"{args.runs} calls after a warm-up, the networks' calls interleaved. `post` = two-view cross-view network as "
+        "configured, `post_L2` = the same with two attention rounds (the configs' L before 2026-12-23), `none` = "
+        "single-view GSNet network of the same size on the ref view (same-run reference). predict = crop + "
         "sampling + network + decode + collision filter + NMS + top-k; forward = network alone; 1-thread CPU = process "
         "CPU time of predict with torch on one thread (robust to machine load); memory = peak of "
         "one predict call above the process with the model loaded (CPU: max RSS; CUDA: max memory allocated).",
@@ -280,7 +289,7 @@ def main() -> None:
         f"1-min load average {load_before[0]:.1f} at the start and {os.getloadavg()[0]:.1f} at the end on "
         f"{os.cpu_count()} cores (this machine is shared: timings vary several-fold between runs).",
         "",
-        "| config | device | fusion | points/view | seeds | params [M] | predict wall [s] | forward wall [s] | "
+        "| config | device | network | points/view | seeds | params [M] | predict wall [s] | forward wall [s] | "
         "predict 1-thread CPU [s] | post/none (1-thread CPU; CUDA: wall) | memory [MB] | grasps |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -295,7 +304,7 @@ def main() -> None:
             f"{r['memory_mb']:.0f} | {r['grasps']} |")
     breakdown = {name: _child(_breakdown_child, name, args.runs) for name in ("cpu_small", "paper")}
     stages = list(dict.fromkeys([st for st, _, _ in _STAGES] + ["other", "total"]))
-    columns = [(name, fusion) for name in breakdown for fusion in ("post", "none")]
+    columns = [(name, fusion) for name in breakdown for fusion in NETWORKS]
     lines += [
         "",
         "Two-view predict by stage, 1-thread CPU time [s] (median of the same calls; each stage's function timed, "

@@ -36,7 +36,7 @@ model:
     overlap_mutual: true
     token_dim: 64
     num_heads: 4
-    num_rounds: 2
+    num_rounds: 1
     ffn_ratio: 2.0
     pos_hidden_dim: 32
 loss:

@@ -178,7 +178,7 @@ class CrossViewConfig:
             reference match).
         token_dim: attention width D (features are projected C -> D).
         num_heads: attention heads (must divide token_dim).
-        num_rounds: L rounds of (self-attention, cross-attention).
+        num_rounds: L rounds of (self-attention, cross-attention); the paper's Eq. 8 shows one.
         ffn_ratio: feed-forward hidden width / token_dim.
         pos_hidden_dim: hidden width of the positional-embedding MLP.
     """
@@ -194,7 +194,7 @@ class CrossViewConfig:
     overlap_mutual: bool = True
     token_dim: int = 256
     num_heads: int = 4
-    num_rounds: int = 2
+    num_rounds: int = 1
     ffn_ratio: float = 2.0
     pos_hidden_dim: int = 64
 
