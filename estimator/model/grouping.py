@@ -15,9 +15,11 @@ __all__ = ["CloudCrop", "CylinderGroup", "SharedMLP", "cylinder_group"]
 
 # Elements of the (B, seeds, N) inside-test evaluated at once; bounds the grouping's memory.
 _CHUNK_ELEMENTS = 1 << 21
-# Seeds x points from which CPU grouping tests each seed only against the points near its grid cell;
-# below it the per-cell loop costs more than it saves (measured at 256 x 4096).
-_BLOCKED_MIN_PAIRS = 1 << 22
+# Seeds x points from which CPU grouping tests blocks of neighbouring seeds only against the points
+# near them, and the seeds per block: 64 gave 0.6x the one-pass test's CPU time at 256 x 4096 and
+# 0.55x the former (2 reach)^3 grid cells' at 1024 x 15000 (the same groups).
+_BLOCKED_MIN_PAIRS = 1 << 18
+_SEEDS_PER_BLOCK = 64
 
 
 @dataclass
@@ -87,17 +89,17 @@ def cylinder_group(
         for b in range(B):
             allowed = None if point_mask is None else point_mask[b]
             if points.device.type == "cpu" and M * N >= _BLOCKED_MIN_PAIRS:
-                # large CPU problems: the seeds of each cell of a (2 reach)^3 grid are tested only
-                # against the points within `reach` of that cell (about 2.5x less CPU time at 15000
-                # points x 1024 seeds); small ones and GPUs test all points in one pass
-                size = 2.0 * reach
-                cells, seed_cell = torch.unique(torch.floor(centers[b] / size).long(), dim=0, return_inverse=True)
+                # large CPU problems: seeds in blocks of neighbours (strips along x, cut along y), each
+                # block tested only against the points in its seeds' bounding box grown by `reach`;
+                # small ones and GPUs test all points in one pass
+                c = centers[b]
+                strips = torch.argsort(c[:, 0]).tensor_split(max(1, round(math.sqrt(M / _SEEDS_PER_BLOCK))))
                 blocks = []
-                for u in range(len(cells)):
-                    lo = cells[u].to(points.dtype) * size - reach
-                    near = ((points[b] >= lo) & (points[b] <= lo + size + 2 * reach)).all(dim=1)
-                    blocks.append(((seed_cell == u).nonzero().squeeze(1),
-                                   (near if allowed is None else near & allowed).nonzero().squeeze(1)))
+                for strip in strips:
+                    for seeds in strip[torch.argsort(c[strip, 1])].split(_SEEDS_PER_BLOCK):
+                        lo, hi = c[seeds].min(dim=0).values - reach, c[seeds].max(dim=0).values + reach
+                        near = ((points[b] >= lo) & (points[b] <= hi)).all(dim=1)
+                        blocks.append((seeds, (near if allowed is None else near & allowed).nonzero().squeeze(1)))
             else:
                 all_points = torch.arange(N, device=points.device)
                 blocks = [(torch.arange(M, device=points.device),

@@ -146,8 +146,8 @@ def test_grouping_returns_exactly_the_points_inside_the_cylinder(selection):
 
 
 @pytest.mark.parametrize("selection", ["random", "nearest", "index_order"])
-def test_grid_blocked_grouping_equals_the_one_pass_test(monkeypatch, selection):
-    # seeds spread over many (2 reach)^3 cells, some at cell borders, and a point mask
+def test_blocked_grouping_equals_the_one_pass_test(monkeypatch, selection):
+    # seeds spread over many blocks, some at block borders, and a point mask
     rng = np.random.default_rng(7)
     cyl = CylinderConfig()
     points = torch.tensor(rng.uniform([-0.3, -0.2, 0.0], [0.3, 0.2, 0.15], size=(2, 3000, 3)), dtype=torch.float32)
@@ -159,6 +159,7 @@ def test_grid_blocked_grouping_equals_the_one_pass_test(monkeypatch, selection):
     dense = cylinder_group(points, centers, R, 8, cyl, selection, point_mask=mask)
     every = cylinder_group(points, centers, R, 3000, cyl, selection, point_mask=mask)
     monkeypatch.setattr(grouping, "_BLOCKED_MIN_PAIRS", 0)
+    monkeypatch.setattr(grouping, "_SEEDS_PER_BLOCK", 4)  # 3 strips of 4 blocks
     blocked = cylinder_group(points, centers, R, 8, cyl, selection, point_mask=mask)
     assert torch.equal(blocked.index, dense.index) and torch.equal(blocked.valid, dense.valid)
     assert 0.1 < dense.valid.float().mean() < 1.0  # full, partial and empty cylinders
