@@ -80,10 +80,10 @@ SKIPPED: dict[str, str] = {
     "grasp-train --config configs/estimator/tiny.yaml --data data/mini --splits configs/data/mini.yaml "
     "--out runs/train_smoke --max-steps 20": "minutes of training; tests/estimator/test_train.py trains the tiny model",
     "grasp-train --config configs/estimator/cpu_small.yaml --data data/cpu --splits configs/data/cpu.yaml "
-    "--out runs/cpu_small_crossview --threads 1 --time-budget-min 75": _CPU_DATA + " and 75 min of training",
+    "--out runs/cpu_small_crossview --threads 1 --max-steps 6210": _CPU_DATA + " and 85 min of training",
     "grasp-train --config configs/estimator/cpu_small.yaml --set model.fusion=none --set loss.spacon=false "
     "--set loss.dirdis=false --data data/cpu --splits configs/data/cpu.yaml --out runs/cpu_small_single "
-    "--threads 1 --time-budget-min 75": _CPU_DATA + " and 75 min of training",
+    "--threads 1 --max-steps 6210": _CPU_DATA + " and 46 min of training",
     "grasp-datagen --out data/topdown --preset topdown --workers 2": "about 18 min on 2 cores",
     "grasp-train --config configs/estimator/cpu_small.yaml --data data/topdown --splits configs/data/topdown.yaml "
     "--init checkpoints/cpu_small_crossview.pt --set train.lr=0.0005 --out runs/cpu_small_topdown --threads 2 "

@@ -5,14 +5,14 @@ Examples:
     grasp-datagen --out data/mini --preset mini
     grasp-train --config configs/estimator/tiny.yaml --data data/mini --out runs/train_smoke --max-steps 20
 
-    # the shipped cpu_small model (2 cores, about 2 hours, resumable)
+    # the shipped cpu_small model (one core, about 85 minutes, resumable)
     grasp-train --config configs/estimator/cpu_small.yaml --data data/cpu --out runs/cpu_small_crossview \\
-        --time-budget-min 110
+        --threads 1 --max-steps 6210
     grasp-train ... --resume          # continue after a stop, a crash or the time budget
 
-    # the single-view model of the same size: any config key can be overridden
+    # the single-view model of the same size and steps: any config key can be overridden
     grasp-train --config configs/estimator/cpu_small.yaml --set model.fusion=none --set loss.spacon=false \\
-        --set loss.dirdis=false --data data/cpu --out runs/cpu_small_single
+        --set loss.dirdis=false --data data/cpu --out runs/cpu_small_single --threads 1 --max-steps 6210
 
     # fine-tune the shipped model on views like the app's (straight down + ~45 deg)
     grasp-datagen --out data/topdown --preset topdown --workers 2
