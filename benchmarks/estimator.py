@@ -121,34 +121,34 @@ def _time_child(config_name: str, device: str, runs: int, queue) -> None:
         est.predict(ref, aux, T)  # warm-up
     with torch.inference_mode():
         for _ in range(runs):
-            for fusion, est in ests.items():
+            for net, est in ests.items():
                 t = time.perf_counter()
-                grasps[fusion] = len(est.predict(ref, aux, T))
-                times[fusion, "predict"].append(time.perf_counter() - t)
+                grasps[net] = len(est.predict(ref, aux, T))
+                times[net, "predict"].append(time.perf_counter() - t)
                 sync()
                 t = time.perf_counter()
-                est.model(*net_in) if NETWORKS[fusion][0] == "post" else est.model(net_in[0])
+                est.model(*net_in) if NETWORKS[net][0] == "post" else est.model(net_in[0])
                 sync()
-                times[fusion, "forward"].append(time.perf_counter() - t)
+                times[net, "forward"].append(time.perf_counter() - t)
     if device == "cpu":
         # CPU time of one thread hardly depends on how many other processes share the cores
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         for _ in range(runs):
-            for fusion, est in ests.items():
+            for net, est in ests.items():
                 t = time.process_time()
                 est.predict(ref, aux, T)
-                times[fusion, "cpu1"].append(time.process_time() - t)
+                times[net, "cpu1"].append(time.process_time() - t)
         torch.set_num_threads(threads)
     queue.put({
-        fusion: {
-            "config": config_name, "device": device, "fusion": fusion, "points": n,
+        net: {
+            "config": config_name, "device": device, "network": net, "points": n,
             "seeds": est.config.model.seeds.num_seeds,
             "params_m": sum(p.numel() for p in est.model.parameters()) / 1e6,
-            "predict_s": statistics.median(times[fusion, "predict"]),
-            "forward_s": statistics.median(times[fusion, "forward"]), "grasps": grasps[fusion],
-            "predict_cpu1_s": statistics.median(times[fusion, "cpu1"]) if device == "cpu" else None,
-        } for fusion, est in ests.items()
+            "predict_s": statistics.median(times[net, "predict"]),
+            "forward_s": statistics.median(times[net, "forward"]), "grasps": grasps[net],
+            "predict_cpu1_s": statistics.median(times[net, "cpu1"]) if device == "cpu" else None,
+        } for net, est in ests.items()
     })
 
 
@@ -198,8 +198,8 @@ def _breakdown_child(config_name: str, runs: int, queue) -> None:
 
     torch.set_num_threads(1)
     out = {}
-    for fusion in NETWORKS:
-        est = _estimator(config_name, fusion, "cpu")
+    for net in NETWORKS:
+        est = _estimator(config_name, net, "cpu")
         ref, aux, T = tabletop(np.random.default_rng(0), est.config.inference.num_points)
         roots = {"model": est.model, "network": network, "fusion_module": fusion_module, "grouping": grouping,
                  "inference": inference}
@@ -227,15 +227,15 @@ def _breakdown_child(config_name: str, runs: int, queue) -> None:
                 samples.setdefault(k, []).append(v)
         for obj, attr, fn in reversed(restore):
             setattr(obj, attr, fn)
-        out[fusion] = {k: statistics.median(v) for k, v in samples.items()}
+        out[net] = {k: statistics.median(v) for k, v in samples.items()}
     queue.put(out)
 
 
-def _memory_child(config_name: str, device: str, fusion: str, queue) -> None:
+def _memory_child(config_name: str, device: str, net: str, queue) -> None:
     """Peak memory of one predict call above the process with the model loaded."""
     import torch
 
-    est = _estimator(config_name, fusion, device)
+    est = _estimator(config_name, net, device)
     ref, aux, T = tabletop(np.random.default_rng(0), est.config.inference.num_points)
     loaded_mb = _rss_mb()
     if device == "cuda":
@@ -272,10 +272,10 @@ def main() -> None:
     for device in devices:
         for name in ("cpu_small", "paper"):
             pair = _child(_time_child, name, device, args.runs)
-            for fusion in NETWORKS:
-                pair[fusion]["memory_mb"] = _child(_memory_child, name, device, fusion)
-                print(json.dumps(pair[fusion]))
-                rows.append(pair[fusion])
+            for net in NETWORKS:
+                pair[net]["memory_mb"] = _child(_memory_child, name, device, net)
+                print(json.dumps(pair[net]))
+                rows.append(pair[net])
     lines = [
         "Random weights; graspable head biased so every point is a seed candidate (full seed count), widths ~6 cm.",
         "Synthetic tabletop, ref view 0.6 m above, aux view to the side; median of "
@@ -295,16 +295,16 @@ def main() -> None:
     ]
     for r in rows:
         ref = next(x for x in rows if x["config"] == r["config"] and x["device"] == r["device"]
-                   and x["fusion"] == "none")
+                   and x["network"] == "none")
         key = "predict_cpu1_s" if r["device"] == "cpu" else "predict_s"
         cpu1 = f"{r['predict_cpu1_s']:.3f}" if r["predict_cpu1_s"] is not None else "-"
         lines.append(
-            f"| {r['config']} | {r['device']} | {r['fusion']} | {r['points']} | {r['seeds']} | {r['params_m']:.2f} | "
+            f"| {r['config']} | {r['device']} | {r['network']} | {r['points']} | {r['seeds']} | {r['params_m']:.2f} | "
             f"{r['predict_s']:.3f} | {r['forward_s']:.3f} | {cpu1} | {r[key] / ref[key]:.2f} | "
             f"{r['memory_mb']:.0f} | {r['grasps']} |")
     breakdown = {name: _child(_breakdown_child, name, args.runs) for name in ("cpu_small", "paper")}
     stages = list(dict.fromkeys([st for st, _, _ in _STAGES] + ["other", "total"]))
-    columns = [(name, fusion) for name in breakdown for fusion in NETWORKS]
+    columns = [(name, net) for name in breakdown for net in NETWORKS]
     lines += [
         "",
         "Two-view predict by stage, 1-thread CPU time [s] (median of the same calls; each stage's function timed, "

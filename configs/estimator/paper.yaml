@@ -35,7 +35,7 @@ model:
     overlap_mutual: true
     token_dim: 128              # the paper does not fix it; 128 (not C = 512) keeps two-view inference
     num_heads: 4                #   within 2x the single-view network (benchmarks/RESULTS.md "estimator")
-    num_rounds: 1               # L: one SA + CA round, as in the paper's Eq. 8 (two: 2.11x single-view)
+    num_rounds: 1               # L: one SA + CA round, as in the paper's Eq. 8 (two: post_L2 in "estimator")
     ffn_ratio: 2.0
     pos_hidden_dim: 128
 loss:
