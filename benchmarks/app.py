@@ -8,7 +8,7 @@ scene seed replaced; the estimator is the config's, or the learned checkpoint gi
 per cycle, averaged over all cycles of all runs: capture (moves to both views + frames), estimate, select+plan, execute.
 
 ``--oracle-ranking`` is a diagnostic of the analytic mock: before planning, only the candidates the
-mock would hold (``MockWorld.analytic_grasp`` at the grasp's execution pose and opening) stay, in
+mock would hold (``MockWorld.analytic_grasps`` at the grasp's execution pose and opening) stay, in
 the estimator's order.  Its declutter rate is what a perfect scorer of this estimator's candidates
 would reach, the ceiling the proposals set; the gap to the plain run is what ranking loses.
 """
@@ -22,6 +22,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 # Run as a script: its own folder gives _results, the repository root gives the packages.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -52,8 +54,10 @@ def oracle_selection(select, world_of):
         ranked, rejected = select(grasps_base, gripper, cfg, cell, failed_base)
         world = world_of()
         T_table_base = invert(world.T_base_table)
-        held = [world.analytic_grasp(T_table_base @ T_base_grasp, gripper.opening_for(grasps_base.width[i]))[0]
-                for i, T_base_grasp in ranked]
+        if not ranked:
+            return ranked, rejected
+        held, _ = world.analytic_grasps(np.array([T_table_base @ T for _, T in ranked]),
+                                        np.array([gripper.opening_for(grasps_base.width[i]) for i, _ in ranked]))
         return [c for c, ok in zip(ranked, held) if ok], rejected
     return oracle_select
 

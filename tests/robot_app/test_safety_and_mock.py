@@ -184,6 +184,10 @@ def test_the_analytic_verdict_holds_a_grasp_across_the_cube_and_nothing_else(moc
     beside[:3, 3] += 0.12 * R[:, 1]
     assert not shared.analytic_grasp(beside, 0.07)[0]  # nothing between the fingers
     assert shared.world.pose(CUBE_ID)[2, 3] == z0  # a verdict moves nothing
+    # the batched verdict: one call, one opening per grasp, the same answers
+    holds, batch = shared.analytic_grasps(np.stack([T_table_tip, T_table_tip, beside]), np.array([0.07, 0.04, 0.07]))
+    assert holds.tolist() == [True, False, False]
+    assert batch.object_id[0] == CUBE_ID and batch.contact_width[0] == pytest.approx(result.contact_width[0])
 
 
 def test_a_slippery_world_or_a_missed_object_leaves_it_in_place(model, tmp_path):

@@ -169,17 +169,25 @@ class MockWorld:
         """The analytic mock's verdict on closing the gripper with its fingertip line at ``T_table_tip``.
 
         ``T_table_tip`` (4, 4) is the grasp frame (x = approach, y = closing) at the fingertips in the
-        table frame, the fingers opened to ``opening_m`` [m].  The grasp holds when the gripper boxes
-        are collision-free, the fingers close on one object and its force-closure mu is at most
-        ``friction_mu``.  Returns (holds, the analysis of that one grasp).
+        table frame, the fingers opened to ``opening_m`` [m].  Returns (holds, the analysis of that
+        one grasp); :meth:`analytic_grasps` says when a grasp holds.
         """
-        R = T_table_tip[:3, :3]
-        t = T_table_tip[:3, 3] - self.config.grasp_depth_m * R[:, 0]
-        result = analyze(self.world.analysis_scene(), R[None], t[None], opening_m, self.config.grasp_depth_m,
-                         self.model.gripper)
-        holds = (not result.collision[0] and result.object_id[0] >= 0
-                 and 0 < result.mu[0] <= self.config.friction_mu + 1e-9)
-        return bool(holds), result
+        holds, result = self.analytic_grasps(T_table_tip[None], opening_m)
+        return bool(holds[0]), result
+
+    def analytic_grasps(self, T_table_tip: NDArray[np.float64], opening_m: NDArray[np.float64] | float,
+                        ) -> tuple[NDArray[np.bool_], GraspAnalysis]:
+        """:meth:`analytic_grasp` for (N, 4, 4) fingertip poses and (N,) or one opening [m].
+
+        A grasp holds when the gripper boxes are collision-free, the fingers close on one object and
+        its force-closure mu is at most ``friction_mu``.  Returns ((N,) holds, their analysis).
+        """
+        R = T_table_tip[:, :3, :3]
+        t = T_table_tip[:, :3, 3] - self.config.grasp_depth_m * R[:, :, 0]
+        result = analyze(self.world.analysis_scene(), R, t, opening_m, self.config.grasp_depth_m, self.model.gripper)
+        holds = (~result.collision & (result.object_id >= 0)
+                 & (result.mu > 0) & (result.mu <= self.config.friction_mu + 1e-9))
+        return holds, result
 
     def carry_held(self) -> None:
         if self.held is not None:
