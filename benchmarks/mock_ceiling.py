@@ -4,7 +4,8 @@
 
 For every object of every seed's scene (the world ``benchmarks/app.py`` runs with that seed), a
 dense grid of grasps is judged by the mock itself (``MockWorld.analytic_grasps``): fingertip lines
-at ``--points`` even samples of the object's surface, pushed 1, 2 and 3 cm past the sample along
+at ``--points`` even samples of the object's surface (trimesh's rejection sampler returns fewer on
+small or thin meshes and says so), pushed 1, 2 and 3 cm past the sample along
 the approach; every GraspNet view within the app's ``selection.max_tilt_deg`` of straight down;
 6 in-plane angles (30 deg apart: a parallel grasp repeats after 180 deg); the gripper's full
 opening and 5 cm.  An object is graspable *alone* when one of its grasps holds with the object

@@ -68,6 +68,7 @@ SKIPPED: dict[str, str] = {
     ".ci/run": "`make test` in a fresh clone",
     "pytest -m hardware": "needs the lab robot and camera",
     "python benchmarks/app.py": "a benchmark over ten seeds (minutes); `make bench` runs it",
+    "python benchmarks/mock_ceiling.py": "a dense grasp search over twenty scenes, about 30 min on 2 cores",
     "python benchmarks/eval_agreement.py --data data/cpu --preset cpu": _CPU_DATA,
     "python3 -m venv .venv": "GPU install: creates another environment and needs the network",
     '.venv/bin/pip install "torch==2.13.*" --index-url <the CUDA wheel index for your CUDA version>':
