@@ -6,11 +6,12 @@
 For every checkpoint and split (default test_seen and test_novel) it predicts the chosen views of
 every scene (``--anns``; the aux view drawn uniformly among the scene's other views with
 ``--seed``, the paper's protocol, so every checkpoint sees the same pairs), scores the dumps with
-the project's AP evaluator and writes the table to the ``heldout_ap`` section of RESULTS.md:
-AP, AP0.8, AP0.4 in percent, and the mean ``predict`` time per frame.  With the AP goes its standard
-error over the split's scenes (the views of one scene are correlated) and, from the second checkpoint
-on, the paired difference to the first one on the same frames with its standard error: a gap within
-about two standard errors is inside what the choice of test scenes can explain.
+the project's AP evaluator and writes the table to the ``heldout_ap`` section of RESULTS.md
+(``--section`` names another): AP, AP0.8, AP0.4 in percent, and the mean ``predict`` time per
+frame.  With the AP goes its standard error over the split's scenes (the views of one scene are
+correlated) and, from the second checkpoint on, the paired difference to the first one on the
+same frames with its standard error: a gap within about two standard errors is inside what the
+choice of test scenes can explain.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ def main() -> int:
     parser.add_argument("--split", nargs="+", default=["test_seen", "test_novel"])
     parser.add_argument("--anns", nargs="+", type=int, default=[0, 8, 16, 24], help="views of each scene")
     parser.add_argument("--seed", type=int, default=0, help="seed of the aux-view draw")
+    parser.add_argument("--section", default="heldout_ap", help="section of RESULTS.md to write")
     parser.add_argument("--contact-model", choices=["sdf", "mesh"], default="sdf",
                         help="force-closure contacts: sdf (graspnetAPI's, needs the models' textured.sdf) or mesh")
     args = parser.parse_args()
@@ -85,7 +87,7 @@ def main() -> int:
         *rows,
     ]
     print("\n".join(lines))
-    write_section("heldout_ap", lines)
+    write_section(args.section, lines)
     return 0
 
 
