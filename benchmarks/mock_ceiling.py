@@ -88,17 +88,16 @@ def main() -> int:
     t0 = time.perf_counter()
     for seed in seed_list(args.seeds):
         shared = MockWorld.create(dataclasses.replace(mock, seed=seed), model, library, cfg.base_dir)
-        scene_world = shared.world
-        for object_id in scene_world.object_ids:
-            mesh = scene_world.posed_mesh(object_id)
+        for object_id in shared.world.object_ids:
+            mesh = shared.world.posed_mesh(object_id)
             points, _ = trimesh.sample.sample_surface_even(mesh, args.points, seed=seed)
             T = grasp_grid(np.asarray(points), cfg.selection.max_tilt_deg)
             in_scene = held_fraction(shared, object_id, T, openings)
-            shared.world = World(library)
-            shared.world.add_object(object_id, scene_world.pose(object_id))
-            alone = held_fraction(shared, object_id, T, openings)
-            shared.world = scene_world
-            name = scene_world.model(object_id).name
+            # the same mock with a world of this object only: the verdict reads the world it is given
+            lone = dataclasses.replace(shared, world=World(library))
+            lone.world.add_object(object_id, shared.world.pose(object_id))
+            alone = held_fraction(lone, object_id, T, openings)
+            name = shared.world.model(object_id).name
             per_name[name].append((alone, in_scene))
             print(f"seed {seed} {name}: held {100 * alone:.3f} % alone, {100 * in_scene:.3f} % in the scene",
                   flush=True)
