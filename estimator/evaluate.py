@@ -47,7 +47,7 @@ from estimator.config import check
 from estimator.data.reader import DatasetFileError, GraspNetReader
 from estimator.geometry import invert, transform_points
 from estimator.grasp import GRASPNET_ROW, GraspSet
-from estimator.gripper import GripperConfig, load_gripper
+from estimator.gripper import GripperConfig, gripper_path, load_gripper
 from estimator.sdf import SignedDistanceField, read_sdf
 
 __all__ = [
@@ -65,7 +65,7 @@ __all__ = [
 ]
 
 FRICTIONS = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
-GRASPNET_GRIPPER_PATH = Path(__file__).resolve().parents[1] / "configs" / "gripper" / "graspnet_eval.yaml"
+GRASPNET_GRIPPER_PATH = gripper_path("graspnet_eval")
 # One contact ray per finger on the fingertip line (x = depth): Dex-Net's line of action, which
 # graspnetAPI's close_fingers marches along; the grasp labels use the same contact model.
 GRASPNET_ANALYSIS = AnalysisConfig(finger_rays_x=1, finger_rays_z=1)

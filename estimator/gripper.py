@@ -16,6 +16,7 @@ The robot TCP frame has z = approach; ``T_grasp_tcp`` maps TCP coordinates into 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,7 +25,10 @@ from scipy.spatial.transform import Rotation
 from estimator.config import check, load_config
 from estimator.geometry import make_transform
 
-__all__ = ["GripperConfig", "load_gripper"]
+__all__ = ["GRIPPER_DIR", "GripperConfig", "gripper_path", "load_gripper"]
+
+#: The shipped gripper models; :func:`gripper_path` resolves a bare name here.
+GRIPPER_DIR = Path(__file__).resolve().parents[1] / "configs" / "gripper"
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,12 @@ class GripperConfig:
         return np.asarray(T_frame_grasp) @ self._T_grasp_tcp
 
 
-def load_gripper(path: str) -> GripperConfig:
-    """Load a gripper YAML (``configs/gripper/*.yaml``)."""
-    return load_config(path, GripperConfig)
+def gripper_path(name_or_path: str | Path) -> Path:
+    """A gripper YAML: a bare name (``ag95``, ``graspnet_eval``) is ``GRIPPER_DIR/<name>.yaml``."""
+    path = Path(name_or_path)
+    return GRIPPER_DIR / f"{path}.yaml" if not path.suffix and path.parent == Path() else path
+
+
+def load_gripper(name_or_path: str | Path) -> GripperConfig:
+    """Load a gripper YAML by path or by name in ``configs/gripper/`` (:func:`gripper_path`)."""
+    return load_config(gripper_path(name_or_path), GripperConfig)

@@ -3,6 +3,7 @@
 Example:
     grasp-datagen --out data/mini --preset mini --workers 2
     grasp-datagen --out data/cpu --preset cpu --workers 2 --shard 0/4
+    grasp-datagen --out data/cpu_ag95 --preset cpu --label-gripper ag95 --workers 2
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import logging
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from tqdm import tqdm
@@ -41,6 +43,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--shard", type=_parse_shard, default=(0, 1), help="i/n: scenes with id %% n == i")
     parser.add_argument("--force", action="store_true",
                         help="delete the dataset files already under --out (another preset's, say) and start over")
+    parser.add_argument("--label-gripper", metavar="NAME",
+                        help="gripper of the grasp labels instead of the preset's labels.gripper: a name in "
+                             "configs/gripper/ (graspnet_eval, ag95) or a YAML path; the manifest records it")
     parser.add_argument("--graspness-only", action="store_true",
                         help="only write missing GSNet graspness files of an existing dataset (e.g. GraspNet-1Billion)")
     parser.add_argument("--camera", default="realsense", choices=["realsense", "kinect"],
@@ -57,6 +62,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"wrote {written} graspness files in {time.perf_counter() - start:.1f} s")
             return 0
         cfg = load_preset(args.preset)
+        if args.label_gripper is not None:
+            cfg = replace(cfg, labels=replace(cfg.labels, gripper=args.label_gripper))
         done = generate(args.out, cfg, workers=args.workers, shard=args.shard, force=args.force)
     except (ConfigError, DatasetFileError, ValueError) as exc:
         print(f"grasp-datagen: error: {exc}", file=sys.stderr)

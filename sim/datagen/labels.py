@@ -2,7 +2,8 @@
 
 Per object (object frame): ``points`` (Np, 3) are farthest-point samples of the surface; for each
 point, view (the 300 GraspNet views, approach = -view), in-plane angle (k * 15 deg) and depth
-(0.01 .. 0.04 m) the gripper (``configs/gripper/graspnet_eval.yaml``) is closed from its full
+(0.01 .. 0.04 m) the label gripper (``labels.gripper`` of the preset; GraspNet's
+``configs/gripper/graspnet_eval.yaml`` by default) is closed from its full
 opening along its y axis on the finger-tip line x = depth (Dex-Net's line of action, which the
 evaluator uses too):
 

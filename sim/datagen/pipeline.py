@@ -23,7 +23,6 @@ from tqdm import tqdm
 from estimator.data.layout import GraspNetLayout
 from estimator.data.models import write_model_files
 from estimator.data.reader import GraspNetReader
-from estimator.evaluate import GRASPNET_GRIPPER_PATH
 from estimator.geometry import invert
 from estimator.gripper import GripperConfig, load_gripper
 from sim.datagen.files import annotation_xml, read_npz, write_meta, write_npy, write_npz, write_png, write_text
@@ -48,8 +47,9 @@ def _library(max_faces: int) -> ObjectLibrary:
     return _LIBRARIES[max_faces]
 
 
-def _gripper() -> GripperConfig:
-    return load_gripper(str(GRASPNET_GRIPPER_PATH))
+def _gripper(cfg: DatagenConfig) -> GripperConfig:
+    """The label gripper (``cfg.labels.gripper``)."""
+    return load_gripper(cfg.labels.gripper)
 
 
 def make_scenes(cfg: DatagenConfig, scene_ids: Iterable[int]) -> dict[int, Scene]:
@@ -76,7 +76,7 @@ def _object_job(args: tuple[Path, DatagenConfig, int]) -> int:
     write_model_files(layout, obj, mesh, cfg.labels.model_points)
     label_path = layout.path("grasp_label", obj=obj)
     if not label_path.exists():
-        label = compute_object_label(mesh, obj, cfg.labels, _gripper(), cfg.collision_point_spacing_m,
+        label = compute_object_label(mesh, obj, cfg.labels, _gripper(cfg), cfg.collision_point_spacing_m,
                                      cfg.rng(obj, 0x1AB))
         write_npz(label_path, **label)
     return obj
@@ -129,7 +129,7 @@ def _scene_job(args: tuple[Path, DatagenConfig, int, Scene]) -> int:
         labels = [read_npz(layout.path("grasp_label", obj=o)) for o in ids]
         library = _library(cfg.mesh_faces)
         coll = compute_scene_collision([library.get(o).simplified for o in ids], ids, scene.poses, labels,
-                                       _gripper(), cfg.collision_point_spacing_m, cfg.labels.chunk_grasps)
+                                       _gripper(cfg), cfg.collision_point_spacing_m, cfg.labels.chunk_grasps)
         write_npz(coll_path, **{f"arr_{i}": c for i, c in enumerate(coll)})
     write_graspness(reader, scene_id)
     return scene_id

@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from estimator.config import check, load_config
 from estimator.data.layout import split_scenes
+from estimator.gripper import gripper_path
 from sim.noise import DepthNoiseConfig
 from sim.render import look_at
 from sim.scenes import SceneConfig
@@ -88,6 +89,11 @@ class LabelConfig:
         width_margin_m: clearance added on each side of the contacts [m].
         model_points: vertices (at least about) of the dense mesh ``nontextured.ply`` per object.
         chunk_grasps: grasps per analysis call (memory bound).
+        gripper: the gripper whose box model the labels' self- and scene-collision tests use and
+            whose opening bounds their widths: a name in ``configs/gripper/`` or a YAML path.
+            ``graspnet_eval`` is GraspNet-1Billion's (its labels and evaluator); ``ag95`` is the
+            robot's, with its longer fingers, thicker palm and approach corridor, so the labels
+            (and the graspness learned from them) keep only grasps that gripper can make.
     """
 
     grasp_points: int = 256
@@ -95,6 +101,7 @@ class LabelConfig:
     width_margin_m: float = 0.005
     model_points: int = 20000
     chunk_grasps: int = 200_000
+    gripper: str = "graspnet_eval"
 
     def __post_init__(self) -> None:
         check(self.grasp_points > 0, "grasp_points", f"must be > 0, got {self.grasp_points}")
@@ -102,6 +109,8 @@ class LabelConfig:
         check(0 <= self.width_margin_m < 0.02, "width_margin_m", f"must be in [0, 0.02), got {self.width_margin_m}")
         check(self.model_points >= 100, "model_points", f"must be >= 100, got {self.model_points}")
         check(self.chunk_grasps > 0, "chunk_grasps", "must be > 0")
+        check(gripper_path(self.gripper).is_file(), "gripper",
+              f"no gripper model {self.gripper!r} ({gripper_path(self.gripper)} does not exist)")
 
 
 def camera_views(cfg: ViewsConfig, rng: np.random.Generator) -> NDArray[np.float64]:

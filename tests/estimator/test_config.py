@@ -133,10 +133,21 @@ def test_every_yaml_under_configs_loads():
         owner(path)
 
 
+def test_a_gripper_loads_by_name_or_path():
+    from estimator.gripper import gripper_path, load_gripper
+
+    path = REPO / "configs" / "gripper" / "ag95.yaml"
+    assert gripper_path("ag95") == path and gripper_path(path) == path
+    assert gripper_path("elsewhere/ag95") == Path("elsewhere/ag95")  # a path is never taken as a name
+    assert load_gripper("ag95") == load_gripper(str(path))
+    with pytest.raises(ConfigError, match="nope.yaml"):
+        load_gripper("nope")
+
+
 def test_the_gripper_takes_a_requested_opening_within_its_stroke():
     from estimator.gripper import load_gripper
 
-    g = load_gripper(str(REPO / "configs" / "gripper" / "ag95.yaml"))
+    g = load_gripper("ag95")
     assert g.opening_for(None) == g.max_width_m == 0.095
     assert g.opening_for(0.05) == 0.05
     assert g.opening_for(0.12) == 0.095 and g.opening_for(-0.01) == g.min_width_m == 0.0

@@ -1,5 +1,6 @@
 """grasp-datagen: the mini preset in the GraspNet layout, labels, resumability, shards."""
 
+import dataclasses
 import filecmp
 import os
 import shutil
@@ -9,6 +10,7 @@ import pytest
 import scipy.io
 import trimesh
 
+from estimator.config import ConfigError
 from estimator.data.layout import GraspNetLayout
 from estimator.evaluate import GRASPNET_GRIPPER_PATH
 from estimator.geometry import generate_views, viewpoint_to_rotation
@@ -23,6 +25,7 @@ from sim.datagen import (
     main,
 )
 from sim.datagen.labels import ANGLES_RAD, DEPTHS_M
+from sim.datagen.pipeline import _object_job
 from tests.estimator.mini_data import mini_root
 
 
@@ -55,6 +58,41 @@ def test_box_grasp_across_parallel_faces_has_the_smallest_mu():
     assert (label["scores"][0, up] == -1).all()
     assert label["offsets"].shape == (1, 300, 12, 4, 3)
     np.testing.assert_allclose(label["offsets"][0, 5, 3, :, 1], DEPTHS_M)
+
+
+def test_the_label_gripper_bounds_the_widths_and_must_exist():
+    # Closing across the 8.6 cm side of the top face needs about 9.6-9.8 cm with the 5 mm margins:
+    # within GraspNet's 10 cm gripper, beyond the AG-95's 9.5 cm stroke.
+    box = trimesh.creation.box(extents=(0.086, 0.03, 0.05))
+    top = np.array([[0.0, 0.0, 0.025]])
+    labels = {name: label_points(box, 100, top, LabelConfig(grasp_points=1, gripper=name), load_gripper(name),
+                                 spacing_m=0.004)
+              for name in ("graspnet_eval", "ag95")}
+    views = generate_views()
+    down = int(np.argmax(views[:, 2]))
+    closing = viewpoint_to_rotation(np.repeat(-views[down][None], 12, 0), ANGLES_RAD)[:, :, 1]
+    across = np.abs(closing[:, 0]) > 0.99
+    wide = labels["graspnet_eval"]["offsets"][0, down][across][..., 2]
+    assert ((wide > 0.095) & (wide <= 0.1)).all()
+    assert (labels["graspnet_eval"]["scores"][0, down][across] > 0).all()
+    assert (labels["ag95"]["scores"][0, down][across] == -1).all()
+    narrow = np.abs(closing[:, 1]) > 0.99  # across the 3 cm side both grippers hold it
+    assert (labels["ag95"]["scores"][0, down][narrow] > 0).all()
+    with pytest.raises(ConfigError, match="gripper: no gripper model 'nope'"):
+        LabelConfig(gripper="nope")
+
+
+def test_the_pipeline_labels_objects_with_the_presets_label_gripper(tmp_path):
+    mini = load_preset("mini")
+    widths, free = {}, {}
+    for name in ("graspnet_eval", "ag95"):
+        cfg = dataclasses.replace(mini, labels=dataclasses.replace(mini.labels, grasp_points=8, gripper=name))
+        _object_job((tmp_path / name, cfg, 101))  # box_flat_120x80x30: wide grasps across its 8 cm side
+        label = np.load(GraspNetLayout(tmp_path / name).path("grasp_label", obj=101))
+        valid = label["scores"] > 0
+        widths[name], free[name] = label["offsets"][..., 2][valid].max(), valid & ~label["collision"]
+    assert widths["ag95"] <= 0.095 < widths["graspnet_eval"] <= 0.1
+    assert free["ag95"].sum() < free["graspnet_eval"].sum()  # longer fingers, a palm and a corridor
 
 
 def test_views_lie_on_the_cap_and_look_at_the_table():

@@ -60,6 +60,17 @@ def test_another_preset_or_seed_is_refused_and_nothing_is_touched(mini, tmp_path
     assert {p: p.read_bytes() for p in mini.rglob("*") if p.is_file()} == before
 
 
+def test_a_resume_with_another_label_gripper_is_refused(mini, capsys):
+    before = {p: p.read_bytes() for p in mini.rglob("*") if p.is_file()}
+    assert yaml.safe_load(GraspNetLayout(mini).manifest_path.read_text())["config"]["labels"]["gripper"] == \
+        "graspnet_eval"
+    assert main(["--out", str(mini), "--preset", "mini", "--label-gripper", "ag95"]) == 2
+    assert "differ in config.labels.gripper" in capsys.readouterr().err
+    assert main(["--out", str(mini), "--preset", "mini", "--label-gripper", "nope"]) == 2
+    assert "gripper: no gripper model 'nope'" in capsys.readouterr().err
+    assert {p: p.read_bytes() for p in mini.rglob("*") if p.is_file()} == before
+
+
 def test_force_deletes_the_old_dataset_files_and_keeps_the_rest(tmp_path):
     out = tmp_path / "data"
     assert main(["--out", str(out), "--preset", str(_tiny_preset(tmp_path, seed=0))]) == 0
