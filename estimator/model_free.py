@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
@@ -39,6 +38,7 @@ from estimator.config import check
 from estimator.geometry import transform_points
 from estimator.grasp import GraspSet
 from estimator.gripper import GripperConfig
+from estimator.observed import oriented_normals
 from estimator.pointcloud import fit_table_plane, voxel_first_indices
 
 __all__ = ["ModelFreeConfig", "ModelFreeEstimator"]
@@ -104,16 +104,6 @@ class ModelFreeConfig:
         check(self.max_grasps >= 1, "max_grasps", "must be >= 1")
 
 
-def _normals_toward(points: NDArray, viewpoints: NDArray, neighbours: int) -> NDArray[np.float64]:
-    """Unit normals (N, 3) from PCA over ``neighbours`` points, flipped toward each point's viewpoint."""
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(neighbours))
-    normals = np.asarray(pcd.normals)
-    flip = np.einsum("ij,ij->i", normals, viewpoints - points) < 0
-    normals[flip] *= -1.0
-    return normals
-
-
 class ModelFreeEstimator:
     """Antipodal grasps from observed points; ``predict(ref, aux, T_ref_aux) -> GraspSet`` (ref frame)."""
 
@@ -163,7 +153,7 @@ class ModelFreeEstimator:
             mask, up, offset = self._table(p)
             plane = plane or ((up, offset) if offset is not None else None)
             pts.append(p)
-            nrm.append(_normals_toward(p, np.broadcast_to(eye, p.shape), self.config.normal_neighbours))
+            nrm.append(oriented_normals(p, np.broadcast_to(eye, p.shape), self.config.normal_neighbours))
             tab.append(mask)
         if not pts:
             return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool), np.array([0.0, 0.0, -1.0]), None

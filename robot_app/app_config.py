@@ -111,6 +111,11 @@ class SelectionConfig:
         collision_check: test the approach against the observed cloud of both views.
         collision_voxel_m: the scene cloud is voxel-downsampled to this size for that test.
         failed_grasp_radius_m: candidates this close to an earlier failed grasp are tried last.
+        observed_friction_mu: candidates whose fingertips meet observed surfaces of both views that
+            need at most this force-closure friction (``estimator.observed.observed_contact_mu``)
+            are tried first, each group best score first; null = the estimator's order alone.
+            About the pads' friction: the cameras see one side of an object, so a candidate
+            without such contacts is not rejected, only tried later.
     """
 
     max_candidates: int = 30
@@ -121,6 +126,7 @@ class SelectionConfig:
     collision_check: bool = True
     collision_voxel_m: float = 0.004
     failed_grasp_radius_m: float = 0.03
+    observed_friction_mu: float | None = None
 
     def __post_init__(self) -> None:
         check(self.max_candidates >= 1, "max_candidates", "must be >= 1")
@@ -128,6 +134,8 @@ class SelectionConfig:
               f"must be in [0, 0.03] m, got {self.max_width_excess_m}")
         check(0 < self.max_tilt_deg <= 90, "max_tilt_deg", f"must be in (0, 90], got {self.max_tilt_deg}")
         check(self.collision_voxel_m > 0, "collision_voxel_m", "must be > 0")
+        check(self.observed_friction_mu is None or 0 < self.observed_friction_mu <= 2.0, "observed_friction_mu",
+              f"must be in (0, 2] or null, got {self.observed_friction_mu}")
 
 
 @dataclass(frozen=True)

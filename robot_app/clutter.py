@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 from estimator.cell import Box
 from estimator.geometry import look_at, transform_points
 from estimator.grasp import GraspSet
+from estimator.observed import ObservedSurface, observed_contact_mu
 from estimator.pointcloud import cloud_from_depth, voxel_first_indices
 from robot_app.app_config import AppConfig, ObservationConfig
 from robot_app.aux_view import occluded_seen
@@ -327,18 +328,36 @@ class ClutterRemoval:
                 aux, q_aux_meas, T_base_aux = self._capture("aux")
         return _Views(ref, aux, T_base_ref, T_base_aux, q_ref_meas, q_aux_meas)
 
-    def _select_and_plan(self, grasps_ref: GraspSet, views: _Views, scene_base: NDArray
+    def _observed_preferred(self, grasps_ref: GraspSet, ref_cloud: NDArray, aux_cloud: NDArray | None,
+                            T_ref_aux: NDArray | None) -> NDArray[np.bool_] | None:
+        """(N,) candidates whose observed contacts need at most ``selection.observed_friction_mu``
+        (reference camera frame, both views); None when that option is off."""
+        mu_max = self.cfg.selection.observed_friction_mu
+        if mu_max is None:
+            return None
+        views = [(ref_cloud, np.zeros(3))]
+        if aux_cloud is not None:
+            views.append((transform_points(T_ref_aux, aux_cloud), T_ref_aux[:3, 3]))
+        mu = observed_contact_mu(ObservedSurface.from_views(views), grasps_ref)
+        return (mu > 0) & (mu <= mu_max + 1e-9)
+
+    def _select_and_plan(self, grasps_ref: GraspSet, views: _Views, scene_base: NDArray,
+                         clouds: tuple[NDArray, NDArray | None, NDArray | None],
                          ) -> tuple[int, GraspPlan, NDArray] | None:
-        """The first candidate (best score first) that passes the filters and plans, or None."""
+        """The first candidate (preferred, then best score first) that passes the filters and plans,
+        or None; ``clouds`` = (ref cloud, aux cloud, T_ref_aux) as the estimator got them."""
         grasps_base = grasps_ref.transformed(views.T_base_ref)
         with self._enter(State.SELECT):
             failed = np.array(self._n.failed_grasps).reshape(-1, 3)
-            ranked, rejected = select_candidates(grasps_base, self.model.gripper, self.cfg, self.model.cell, failed)
+            preferred = self._observed_preferred(grasps_ref, *clouds)
+            ranked, rejected = select_candidates(grasps_base, self.model.gripper, self.cfg, self.model.cell, failed,
+                                                 preferred)
             scene = None
             if self.cfg.selection.collision_check:
                 scene = scene_base[voxel_first_indices(scene_base, self.cfg.selection.collision_voxel_m)]
         self.log.event("candidates", cycle=self._n.cycles, total=len(grasps_ref), passed=len(ranked),
-                       rejected={r.name: int(n) for r, n in rejected.items()})
+                       rejected={r.name: int(n) for r, n in rejected.items()},
+                       **({} if preferred is None else {"observed_preferred": int(preferred.sum())}))
         with self._enter(State.PLAN):
             q_start = self.robot.joint_positions()
             for rank, (index, T_base_grasp) in enumerate(ranked[: self.cfg.selection.max_candidates]):
@@ -394,7 +413,7 @@ class ClutterRemoval:
             self.log.event("estimate", cycle=n.cycles, estimator=self.estimator.name, grasps=len(grasps),
                            ref_points=len(ref_cloud), aux_points=0 if aux_cloud is None else len(aux_cloud),
                            estimate_s=estimate_s)
-        chosen = self._select_and_plan(grasps, views, scene_base)
+        chosen = self._select_and_plan(grasps, views, scene_base, (ref_cloud, aux_cloud, T_ref_aux))
         if chosen is None:
             n.cycles_without_grasp += 1
             self.log.event("no_valid_grasp", cycle=n.cycles, in_a_row=n.cycles_without_grasp)

@@ -42,8 +42,9 @@ def execution_pose(grasps_base: GraspSet, i: int) -> NDArray[np.float64]:
 
 
 def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppConfig, cell: CellConfig,
-                      failed_base: NDArray | None = None) -> tuple[list[tuple[int, NDArray[np.float64]]], Counter]:
-    """Candidates that pass the cheap filters, best score first.
+                      failed_base: NDArray | None = None, preferred: NDArray | None = None,
+                      ) -> tuple[list[tuple[int, NDArray[np.float64]]], Counter]:
+    """Candidates that pass the cheap filters, preferred ones first, each group best score first.
 
     Args:
         grasps_base: the estimator's grasps moved into the base frame.
@@ -54,6 +55,7 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
             the run; candidates within
             ``selection.failed_grasp_radius_m`` of one go after all others, so a failure is not
             simply repeated.
+        preferred: (N,) bool, candidates to try before the others; None = score order alone.
 
     Returns:
         ([(index into grasps_base, T_base_grasp for planning)], Counter of rejections by reason).
@@ -63,7 +65,8 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
     inside = cell.workspace_base(xy_margin_m=sel.workspace_margin_m).contains(grasps_base.translation)
     cos_tilt = np.cos(np.deg2rad(sel.max_tilt_deg))
     out = []
-    for i in np.argsort(-grasps_base.score, kind="stable"):
+    first = np.zeros(len(grasps_base), dtype=bool) if preferred is None else np.asarray(preferred, dtype=bool)
+    for i in np.lexsort((-grasps_base.score, ~first)):  # stable: equal keys keep the estimator's order
         if grasps_base.score[i] < sel.min_score:
             rejected[CandidateRejection.LOW_SCORE] += 1
         elif grasps_base.width[i] > gripper.max_width_m + sel.max_width_excess_m:

@@ -14,7 +14,9 @@ mock:
     object_split: novel
   mount_error_m: 0.002
   mount_error_deg: 0.5
-  friction_mu: 0.5
+  friction_mu: 0.5   # the simulated pads' true friction
+selection:
+  observed_friction_mu: 0.5   # what the app assumes of the pads when it ranks observed contacts
 observation:
   ref_height_m: 0.6
 stop:

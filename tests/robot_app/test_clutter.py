@@ -9,7 +9,7 @@ import socket
 import numpy as np
 import pytest
 
-from estimator.geometry import viewpoint_to_rotation
+from estimator.geometry import make_transform, viewpoint_to_rotation
 from estimator.grasp import GraspSet
 from robot_app.app_config import ObservationConfig
 from robot_app.cli import main as cli_main
@@ -17,6 +17,7 @@ from robot_app.clutter import State
 from robot_app.kinematics import RobotModel
 from robot_app.runlog import read_events
 from robot_app.session import open_session
+from sim.scenes import Scene
 from tests.robot_app.app_helpers import REPO, TopObjectEstimator, app_config, cube_scene, robot_with_cell
 
 MOTION_STATES = [State.HOME, State.MOVE_REF, State.MOVE_AUX, State.PREGRASP, State.APPROACH, State.LIFT,
@@ -130,6 +131,31 @@ def test_grasp_in_empty_space_slips_and_two_failures_end_the_run(tmp_path):
     assert summary.stop_reason == "CONSECUTIVE_FAILURES" and summary.attempts == 2 and summary.successes == 0
     assert [e["outcome"] for e in events if e["kind"] == "attempt"] == ["SLIPPED", "SLIPPED"]
     assert world.world.object_ids == (102,)  # a failed grasp leaves the object where it was
+
+
+@pytest.mark.parametrize("mu", [None, 0.5])
+def test_observed_contacts_put_a_lower_scored_grasp_on_the_ball_before_one_in_empty_space(tmp_path, mu):
+    # An 8 cm ball: the top camera sees its sides down to the equator, where the fingertips of the
+    # scripted top-down grasp (9 cm open) close on opposing observed normals.
+    pose = make_transform(np.eye(3), [0.0, 0.0, 0.0405])
+    Scene(seed=-1, layout="test", object_ids=np.array([106]), poses=pose[None]).save(tmp_path / "ball.json")
+
+    class BesideFirst(TopObjectEstimator):
+        def predict(self, ref, aux=None, T_ref_aux=None):
+            on_ball = super().predict(ref, aux, T_ref_aux)
+            beside = on_ball.transformed(np.array([[1, 0, 0, 0.1], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]))
+            return GraspSet.concatenate([dataclasses.replace(beside, score=np.array([0.9])), on_ball])
+
+    cfg = app_config(tmp_path, scene_file=tmp_path / "ball.json")
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, observed_friction_mu=mu))
+    summary, _, events = run(cfg, tmp_path, BesideFirst(width_m=0.09))
+    assert summary.successes == 1
+    chosen = [e["index"] for e in events if e["kind"] == "chosen"]
+    preferred = [e.get("observed_preferred") for e in events if e["kind"] == "candidates"]
+    if mu is None:  # score order: the empty grasp first, it slips, then the ball
+        assert chosen == [0, 1] and preferred == [None, None]
+    else:
+        assert chosen == [1] and preferred == [1]
 
 
 @pytest.mark.parametrize("kind", ["alarm", "estop", "collision", "disconnect"])

@@ -27,3 +27,17 @@ def test_a_request_a_little_wider_than_the_gripper_opens_it_fully_and_a_much_wid
     assert rejected == {CandidateRejection.TOO_WIDE: 1}
     strict = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, max_width_excess_m=0.0))
     assert [i for i, _ in select_candidates(grasps, g, strict, model.cell)[0]] == [0]
+
+
+def test_preferred_candidates_go_first_each_group_in_score_order():
+    cfg = load_app_config(DEMO)
+    model = RobotModel.from_config(cfg.robot_config)
+    centre = np.asarray(model.cell.table_origin_base_m) + [0.0, 0.0, 0.03]
+    down = viewpoint_to_rotation(np.array([[0.0, 0.0, -1.0]] * 4), np.zeros(4))
+    grasps = GraspSet.create(score=[0.9, 0.2, 0.7, 0.4], width=0.05, rotation=down, translation=[centre] * 4,
+                             depth=0.02)
+    order = [i for i, _ in select_candidates(grasps, model.gripper, cfg, model.cell)[0]]
+    assert order == [0, 2, 3, 1]
+    preferred = np.array([False, True, False, True])
+    order = [i for i, _ in select_candidates(grasps, model.gripper, cfg, model.cell, preferred=preferred)[0]]
+    assert order == [3, 1, 0, 2]

@@ -1,0 +1,49 @@
+"""Grasp tests on observed clouds: oriented normals and the fingertip contacts' friction."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from estimator.grasp import GraspSet
+from estimator.observed import ObservedSurface, observed_contact_mu, oriented_normals
+
+
+def _face(x: float, rng: np.random.Generator, n: int = 400) -> np.ndarray:
+    """Points of the side face x = const of a 4 cm wide block, y in +-2 cm, z in 0..4 cm."""
+    return np.column_stack([np.full(n, x), rng.uniform(-0.02, 0.02, n), rng.uniform(0.0, 0.04, n)])
+
+
+def _top(rng: np.random.Generator, n: int = 400) -> np.ndarray:
+    return np.column_stack([rng.uniform(-0.02, 0.02, n), rng.uniform(-0.02, 0.02, n), np.full(n, 0.04)])
+
+
+def _down_grasp(width: float = 0.07) -> GraspSet:
+    """Straight down onto the block's top centre, closing along x (its 4 cm side), fingertips 2 cm deep."""
+    R = np.column_stack([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # x approach, y closing
+    return GraspSet.create(score=[1.0], width=[width], rotation=R[None], translation=[[0.0, 0.0, 0.04]], depth=0.02)
+
+
+def test_normals_point_toward_the_camera_that_saw_the_points():
+    rng = np.random.default_rng(0)
+    face = _face(0.02, rng)
+    for eye, sign in (([1.0, 0.0, 0.02], 1.0), ([-1.0, 0.0, 0.02], -1.0)):
+        n = oriented_normals(face, np.broadcast_to(np.array(eye), face.shape), 16)
+        np.testing.assert_allclose(n[:, 0], sign, atol=1e-6)
+
+
+def test_opposing_observed_faces_need_the_least_friction():
+    rng = np.random.default_rng(1)
+    # two cameras, one on each side, see the two side faces; a third sees the top
+    views = [(_face(0.02, rng), np.array([0.5, 0.0, 0.3])), (_face(-0.02, rng), np.array([-0.5, 0.0, 0.3])),
+             (_top(rng), np.array([0.0, 0.0, 0.5]))]
+    assert observed_contact_mu(ObservedSurface.from_views(views), _down_grasp())[0] == pytest.approx(0.1)
+    # one side seen: the other finger meets nothing observed
+    one_side = ObservedSurface.from_views(views[0:1] + views[2:])
+    assert observed_contact_mu(one_side, _down_grasp())[0] == -1.0
+    # the top alone: contacts at the slab's edges face up, no force closure
+    assert observed_contact_mu(ObservedSurface.from_views(views[2:]), _down_grasp())[0] == -1.0
+    # an opening narrower than the block puts both contacts inside it: points between the fingers only
+    # come from the top, whose normals give no closure
+    assert observed_contact_mu(ObservedSurface.from_views(views), _down_grasp(width=0.03))[0] == -1.0
+    assert len(observed_contact_mu(ObservedSurface.from_views([]), _down_grasp())) == 1
