@@ -110,7 +110,7 @@ def main() -> int:
         f"mock: depth noise {'on' if mock.depth_noise else 'off'}, "
         f"camera-mount error {mock.mount_error_m * 1e3:.1f} mm / {mock.mount_error_deg} deg, "
         f"friction mu {mock.friction_mu}, scene {mock.scene.layout} x {mock.scene.num_objects} "
-        f"({mock.scene.object_split} objects)"
+        f"({mock.scene.object_split} objects); selection.observed_friction_mu {cfg.selection.observed_friction_mu}"
         + ("; **oracle ranking** (only candidates the mock would hold are planned)" if args.oracle_ranking else ""),
         f"- declutter rate **{100 * dr:.1f} %** ({successes}/{objects} objects), grasp success rate "
         f"**{100 * gsr:.1f} %** ({successes}/{attempts} attempts), {len(rows)} seeded runs, "
