@@ -114,8 +114,8 @@ class SelectionConfig:
         observed_friction_mu: candidates whose fingertips meet observed surfaces of both views that
             need at most this force-closure friction (``estimator.observed.observed_contact_mu``)
             are tried first, each group best score first; null = the estimator's order alone.
-            About the pads' friction: the cameras see one side of an object, so a candidate
-            without such contacts is not rejected, only tried later.
+            Set it to about the pads' friction.  The cameras see one side of an object, so a
+            candidate without such contacts is not rejected, only tried later.
     """
 
     max_candidates: int = 30
