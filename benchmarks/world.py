@@ -99,7 +99,7 @@ def bench_render(library: ObjectLibrary) -> list[str]:
 def bench_analysis() -> list[str]:
     library = ObjectLibrary(max_faces=10000)
     mesh = library.get(ObjectLibrary.id_of("025_mug")).simplified
-    gripper = load_gripper(ROOT / "configs" / "gripper" / "graspnet_eval.yaml")
+    gripper = load_gripper("graspnet_eval")
     scene = AnalysisScene.single(mesh)
     rng = np.random.default_rng(0)
     n = 100_000

@@ -24,7 +24,6 @@ from __future__ import annotations
 import enum
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -33,7 +32,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from estimator.cell import Box
 from estimator.geometry import invert, make_transform
-from estimator.gripper import GripperConfig, load_gripper
+from estimator.gripper import GripperConfig, gripper_path, load_gripper
 from sim.objects import ObjectLibrary
 from sim.physics.collision import convex_parts
 from sim.physics.config import PhysicsConfig
@@ -43,7 +42,7 @@ from sim.world import TableConfig
 
 __all__ = ["DEFAULT_GRIPPER_PATH", "GraspOutcome", "GraspStatus", "PhysicsState", "PhysicsWorld", "StepStats"]
 
-DEFAULT_GRIPPER_PATH = Path(__file__).resolve().parents[2] / "configs" / "gripper" / "ag95.yaml"
+DEFAULT_GRIPPER_PATH = gripper_path("ag95")
 #: The hand waits this high above the table centre, pointing down, when not in use [m].
 PARK_HEIGHT_M = 0.5
 _PARK_DEPTH_M = -5.0  # removed objects wait below the table, 0.5 m apart
