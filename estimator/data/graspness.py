@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 
 from estimator.geometry import transform_points
 
-__all__ = ["GRASPNESS_MU_MAX", "best_views", "point_graspness", "scene_graspness"]
+__all__ = ["GRASPNESS_MU_MAX", "best_views", "per_object_graspness", "point_graspness", "scene_graspness"]
 
 GRASPNESS_MU_MAX = 0.8
 
@@ -101,3 +101,32 @@ def scene_graspness(
     lo, hi = g.min(), g.max()
     g = (g - lo) / (hi - lo) if hi > lo else np.zeros_like(g)
     return g.reshape(-1, 1)
+
+
+def per_object_graspness(graspness: NDArray, segment: NDArray) -> NDArray[np.float64]:
+    """Graspness rescaled so that each object's best point in the frame has 1.
+
+    GSNet's min-max over the whole frame leaves objects that the table blocks for most
+    approaches (flat ones: a spoon, scissors, a brick) at 1e-4 of the frame's best, below any
+    seed threshold, so a network trained on it never puts a seed on them.  Dividing by each
+    object's own maximum keeps the order of points within an object and makes every object
+    with a valid grasp a seed candidate.  Background points (segment 0) and objects without a
+    valid grasp keep their value.
+
+    Args:
+        graspness: (N,) or (N, 1) frame-normalised graspness of the masked cloud.
+        segment: (N,) segmentation label of the same points (0 = background, else object id + 1).
+
+    Returns:
+        the same shape as ``graspness``, float64 in [0, 1].
+    """
+    g = np.asarray(graspness, dtype=np.float64)
+    seg = np.asarray(segment).reshape(-1)
+    if seg.shape[0] != g.shape[0]:
+        raise ValueError(f"segment has {seg.shape[0]} points, graspness {g.shape[0]}")
+    flat = g.reshape(len(seg))
+    peak = np.zeros(int(seg.max(initial=0)) + 1)
+    np.maximum.at(peak, seg, flat)
+    scale = np.where(peak > 0, peak, 1.0)
+    scale[0] = 1.0
+    return (flat / scale[seg]).reshape(g.shape)

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from estimator.config import check
-from estimator.data.graspness import GRASPNESS_MU_MAX, best_views
+from estimator.data.graspness import GRASPNESS_MU_MAX, best_views, per_object_graspness
 from estimator.data.layout import GraspNetLayout, load_splits
 from estimator.geometry import generate_views, transform_points, viewpoint_to_rotation
 from estimator.grasp import GraspSet
@@ -95,6 +95,9 @@ class SampleConfig:
             min(max(Np / 4, 300), Np).
         min_object_points: objects with fewer sampled points get no grasp labels (GSNet: 50).
         approach_mu_max: mu threshold of the "best approach" used for non-matches.
+        graspness_norm: ``frame``: the graspness file as it is (GSNet: min-max over the frame);
+            ``object``: each object's best point in the frame scaled to 1
+            (:func:`~estimator.data.graspness.per_object_graspness`).
     """
 
     num_points: int = 15000
@@ -102,8 +105,11 @@ class SampleConfig:
     grasp_points_per_object: int | None = None
     min_object_points: int = 50
     approach_mu_max: float = GRASPNESS_MU_MAX
+    graspness_norm: Literal["frame", "object"] = "frame"
 
     def __post_init__(self) -> None:
+        check(self.graspness_norm in ("frame", "object"), "graspness_norm",
+              f"must be frame or object, got {self.graspness_norm!r}")
         check(self.num_points > 0, "num_points", f"must be > 0, got {self.num_points}")
         check(self.grasp_points_per_object is None or self.grasp_points_per_object > 0,
               "grasp_points_per_object", f"must be > 0 or null, got {self.grasp_points_per_object}")
@@ -509,9 +515,12 @@ class GraspNetReader:
         _require(self.layout.path("graspness", scene=scene, ann=ann), len(graspness) == len(cloud),
                  f"has {len(graspness)} rows but the frame mask selects {len(cloud)} points "
                  "(the workspace mask differs from the one it was generated with)")
+        labels = frame.label[mask]
+        if cfg.graspness_norm == "object":
+            graspness = per_object_graspness(graspness, labels)
         idx = sample_indices(len(cloud), cfg.num_points, rng)
         points = cloud[idx]
-        segment = frame.label[mask][idx].astype(np.int32)
+        segment = labels[idx].astype(np.int32)
         grasps, approach, has_approach = self._object_grasps(scene, frame.meta, points, segment, cfg, rng)
         return FrameSample(
             scene=scene, ann=ann, points=points.astype(np.float32), indices=idx, segment=segment,

@@ -393,6 +393,8 @@ class TrainConfig:
         rotation_deg: GSNet augmentation: rotate both clouds about the camera x axis by a
             uniform angle in +- this [deg].
         grasp_points_per_object: grasp points kept per object and frame (null: GSNet's rule).
+        graspness_norm: point graspness target: ``frame`` (GSNet: min-max over the frame) or
+            ``object`` (each object's best point scaled to 1, so flat objects get seeds too).
         max_non_matches: non-match pairs per pair for the direction loss.
         label_cache_objects: objects whose grasp labels a data worker keeps in memory.
         num_workers: data-loading processes per training process (0: in the training process).
@@ -420,6 +422,7 @@ class TrainConfig:
     mirror: bool = True
     rotation_deg: float = 30.0
     grasp_points_per_object: int | None = None
+    graspness_norm: Literal["frame", "object"] = "frame"
     max_non_matches: int = 2048
     label_cache_objects: int = 128
     num_workers: int = 0

@@ -36,7 +36,8 @@ def pair_config(config: EstimatorConfig) -> PairConfig:
     train = config.train
     policy = (ViewPolicy("uniform") if train.aux_view == "uniform"
               else ViewPolicy("angular", *train.aux_angle_deg))
-    sample = SampleConfig(num_points=config.inference.num_points, grasp_points_per_object=train.grasp_points_per_object)
+    sample = SampleConfig(num_points=config.inference.num_points, grasp_points_per_object=train.grasp_points_per_object,
+                          graspness_norm=train.graspness_norm)
     return PairConfig(sample=sample, view_policy=policy, max_non_matches=train.max_non_matches)
 
 

@@ -178,6 +178,28 @@ def test_frame_sample_carries_labels_in_the_camera_frame():
     np.testing.assert_array_equal(s.points, again.points)
 
 
+def test_frame_sample_object_graspness_lifts_every_object_to_its_best_point():
+    reader = _reader()
+    rng = np.random.default_rng
+    frame = reader.frame_sample(0, 3, SampleConfig(num_points=4000, min_object_points=20), rng(0))
+    obj = reader.frame_sample(0, 3, SampleConfig(num_points=4000, min_object_points=20, graspness_norm="object"),
+                              rng(0))
+    np.testing.assert_array_equal(frame.points, obj.points)
+    on_object = frame.segment > 0
+    np.testing.assert_array_equal(obj.graspness[~on_object], frame.graspness[~on_object])
+    assert np.all(obj.graspness >= frame.graspness - 1e-6)
+    # each object's values are its frame values over one factor: the best point's
+    full = reader.graspness(0, 3)[:, 0]
+    labels = reader.frame(0, 3).label[reader.frame(0, 3).mask(WorkspaceConfig())]
+    for o in np.unique(frame.segment[on_object]):
+        m = frame.segment == o
+        peak = full[labels == o].max()
+        assert peak > 0
+        np.testing.assert_allclose(obj.graspness[m], frame.graspness[m] / peak, rtol=1e-5)
+    with pytest.raises(ConfigError, match="graspness_norm"):
+        SampleConfig(graspness_norm="scene")
+
+
 def test_pair_matches_coincide_in_3d():
     reader = _reader()
     cfg = PairConfig(sample=SampleConfig(num_points=6000, min_object_points=20))

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from estimator.data.graspness import best_views, point_graspness, scene_graspness
+from estimator.data.graspness import best_views, per_object_graspness, point_graspness, scene_graspness
 from estimator.geometry import make_transform, rot_z
 
 SHAPE = (300, 12, 4)
@@ -63,3 +63,16 @@ def test_scene_graspness_takes_nearest_grasp_point_and_normalizes_per_frame():
 def test_scene_graspness_constant_frame_is_zero_not_nan():
     out = scene_graspness(np.ones((4, 3)), [np.zeros((2, 3))], [np.eye(4)], [np.zeros(2)])
     np.testing.assert_array_equal(out, np.zeros((4, 1)))
+
+
+def test_per_object_graspness_scales_each_object_to_its_own_best_point():
+    g = np.array([0.02, 0.01, 0.0, 1.0, 0.5, 0.0, 0.0, 0.03]).reshape(-1, 1)
+    segment = np.array([3, 3, 3, 1, 1, 5, 5, 0])  # a flat object, a lemon, one without grasps, table
+    out = per_object_graspness(g, segment)
+    assert out.shape == (8, 1)
+    np.testing.assert_allclose(out[:, 0], [1.0, 0.5, 0.0, 1.0, 0.5, 0.0, 0.0, 0.03])
+
+
+def test_per_object_graspness_rejects_mismatched_segment():
+    with pytest.raises(ValueError, match="segment has 2 points, graspness 3"):
+        per_object_graspness(np.zeros(3), np.zeros(2, dtype=int))
