@@ -50,8 +50,8 @@ def oracle_selection(select, world_of):
     ``world_of()`` gives the running session's ``MockWorld``; the order and the rejection counts
     are the selector's own.
     """
-    def oracle_select(grasps_base, gripper, cfg, cell, failed_base=None):
-        ranked, rejected = select(grasps_base, gripper, cfg, cell, failed_base)
+    def oracle_select(grasps_base, gripper, cfg, cell, *args, **kwargs):
+        ranked, rejected = select(grasps_base, gripper, cfg, cell, *args, **kwargs)
         world = world_of()
         T_table_base = invert(world.T_base_table)
         if not ranked:
