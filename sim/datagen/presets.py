@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from estimator.config import check, load_config
+from estimator.config import check, from_dict, load_yaml, resolve_path
 from estimator.data.layout import split_scenes
-from estimator.gripper import gripper_path
+from estimator.gripper import GRIPPER_DIR, gripper_path
 from sim.noise import DepthNoiseConfig
 from sim.render import look_at
 from sim.scenes import SceneConfig
@@ -90,7 +90,8 @@ class LabelConfig:
         model_points: vertices (at least about) of the dense mesh ``nontextured.ply`` per object.
         chunk_grasps: grasps per analysis call (memory bound).
         gripper: the gripper whose box model the labels' self- and scene-collision tests use and
-            whose opening bounds their widths: a name in ``configs/gripper/`` or a YAML path.
+            whose opening bounds their widths: a name in ``configs/gripper/`` or a YAML path
+            (in a preset file, relative to the preset's folder).
             ``graspnet_eval`` is GraspNet-1Billion's (its labels and evaluator); ``ag95`` is the
             robot's, with its longer fingers, thicker palm and approach corridor, so the labels
             (and the graspness learned from them) keep only grasps that gripper can make.
@@ -196,7 +197,13 @@ def load_preset(name_or_path: str | Path) -> DatagenConfig:
     path = Path(name_or_path)
     if not path.suffix:
         path = PRESET_DIR / f"{name_or_path}.yaml"
-    return load_config(path, DatagenConfig)
+    data = load_yaml(path) or {}
+    labels = data.get("labels") if isinstance(data, dict) else None
+    if isinstance(labels, dict) and isinstance(labels.get("gripper"), str):
+        named = gripper_path(labels["gripper"])
+        if named.parent != GRIPPER_DIR:  # a path, not a name: relative to the preset like every config path
+            labels["gripper"] = str(resolve_path(named, path.parent))
+    return from_dict(DatagenConfig, data, source=str(path))
 
 
 def scene_cameras(cfg: DatagenConfig, scene_id: int) -> NDArray[np.float64]:

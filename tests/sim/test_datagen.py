@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 import scipy.io
 import trimesh
+import yaml
 
 from estimator.config import ConfigError
 from estimator.data.layout import GraspNetLayout
 from estimator.evaluate import GRASPNET_GRIPPER_PATH
 from estimator.geometry import generate_views, viewpoint_to_rotation
-from estimator.gripper import load_gripper
+from estimator.gripper import gripper_path, load_gripper
 from sim.datagen import (
     LabelConfig,
     ViewsConfig,
@@ -26,6 +27,7 @@ from sim.datagen import (
 )
 from sim.datagen.labels import ANGLES_RAD, DEPTHS_M
 from sim.datagen.pipeline import _object_job
+from sim.datagen.presets import PRESET_DIR
 from tests.estimator.mini_data import mini_root
 
 
@@ -80,6 +82,26 @@ def test_the_label_gripper_bounds_the_widths_and_must_exist():
     assert (labels["ag95"]["scores"][0, down][narrow] > 0).all()
     with pytest.raises(ConfigError, match="gripper: no gripper model 'nope'"):
         LabelConfig(gripper="nope")
+
+
+def test_a_gripper_path_in_a_preset_is_relative_to_the_preset(tmp_path, monkeypatch):
+    (tmp_path / "grippers").mkdir()
+    shutil.copy(gripper_path("ag95"), tmp_path / "grippers" / "pads.yaml")
+    (tmp_path / "presets").mkdir()
+    preset = tmp_path / "presets" / "mine.yaml"
+    mini = yaml.safe_load((PRESET_DIR / "mini.yaml").read_text())
+
+    def write(gripper):
+        preset.write_text(yaml.safe_dump({**mini, "labels": {**mini.get("labels", {}), "gripper": gripper}}))
+
+    monkeypatch.chdir(tmp_path / "grippers")  # not where the preset is
+    write("../grippers/pads.yaml")
+    assert load_preset(preset).labels.gripper == str(tmp_path / "grippers" / "pads.yaml")
+    write("pads.yaml")  # exists in the working directory, not beside the preset
+    with pytest.raises(ConfigError, match=r"mine.yaml: labels.gripper: no gripper model"):
+        load_preset(preset)
+    write("ag95")  # names stay names
+    assert load_preset(preset).labels.gripper == "ag95"
 
 
 def test_the_pipeline_labels_objects_with_the_presets_label_gripper(tmp_path):
