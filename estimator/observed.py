@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from estimator.analysis import FingerContacts, force_closure_mu
 from estimator.grasp import GraspSet
@@ -52,13 +53,21 @@ class ObservedSurface:
 
     @classmethod
     def from_views(cls, views: Sequence[tuple[NDArray, NDArray]], voxel_m: float = 0.003,
-                   neighbours: int = 16) -> ObservedSurface:
+                   neighbours: int = 16, around: GraspSet | None = None) -> ObservedSurface:
         """From (cloud (M, 3), camera position (3,)) per view, all in the same frame: each cloud
-        voxel-downsampled (first point per voxel) and given normals toward its own camera."""
+        voxel-downsampled (first point per voxel) and given normals toward its own camera.
+
+        ``around``: keep only the points within reach of these grasps' closing regions plus
+        ``NORMAL_MARGIN_M`` (so the kept points near a grasp have the same neighbours, hence the
+        same normals): :func:`observed_contact_mu` of those grasps is unchanged, and a wide table
+        view costs a fraction of the normal estimation."""
         pts, nrm = [], []
+        keep = None if around is None else _within_reach(around)
         for cloud, eye in views:
             p = np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
             p = p[voxel_first_indices(p, voxel_m)]
+            if keep is not None:
+                p = p[keep(p)]
             if len(p) < neighbours:
                 continue
             pts.append(p)
@@ -68,7 +77,26 @@ class ObservedSurface:
         return cls(np.concatenate(pts), np.concatenate(nrm))
 
 
-def observed_contact_mu(surface: ObservedSurface, grasps: GraspSet, slab_m: float = 0.01) -> NDArray[np.float64]:
+FINGERTIP_SLAB_M = 0.01  # the last centimetre of the fingers, where they meet the surface first
+NORMAL_MARGIN_M = 0.03  # beyond any 16-neighbour patch of a 3 mm voxel cloud
+
+
+def _within_reach(grasps: GraspSet):
+    """A mask function: points (M, 3) within a closing region's reach of a grasp centre, plus the margin."""
+    reach = np.sqrt(np.maximum(np.asarray(grasps.depth), FINGERTIP_SLAB_M) ** 2 + (0.5 * np.asarray(grasps.width)) ** 2
+                    + (0.5 * np.asarray(grasps.height)) ** 2)
+    radius = float(reach.max(initial=0.0)) + NORMAL_MARGIN_M
+    tree = cKDTree(np.asarray(grasps.translation, dtype=np.float64).reshape(-1, 3))
+
+    def keep(points: NDArray) -> NDArray[np.bool_]:
+        if tree.n == 0:
+            return np.zeros(len(points), dtype=bool)
+        return np.isfinite(tree.query(points, distance_upper_bound=radius)[0])
+    return keep
+
+
+def observed_contact_mu(surface: ObservedSurface, grasps: GraspSet,
+                        slab_m: float = FINGERTIP_SLAB_M) -> NDArray[np.float64]:
     """(N,) friction the grasps need on the observed surface (the analysis grid's mu), -1 where
     the fingertip slab holds no observed point on one side of the grasp centre or the contacts
     admit no force closure (module docstring).  Grasps are in the surface's frame."""

@@ -338,7 +338,7 @@ class ClutterRemoval:
         views = [(ref_cloud, np.zeros(3))]
         if aux_cloud is not None:
             views.append((transform_points(T_ref_aux, aux_cloud), T_ref_aux[:3, 3]))
-        mu = observed_contact_mu(ObservedSurface.from_views(views), grasps_ref)
+        mu = observed_contact_mu(ObservedSurface.from_views(views, around=grasps_ref), grasps_ref)
         return (mu > 0) & (mu <= mu_max + 1e-9)
 
     def _select_and_plan(self, grasps_ref: GraspSet, views: _Views, scene_base: NDArray,

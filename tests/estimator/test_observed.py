@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from estimator.geometry import make_transform
 from estimator.grasp import GraspSet
 from estimator.observed import ObservedSurface, observed_contact_mu, oriented_normals
 
@@ -47,3 +48,16 @@ def test_opposing_observed_faces_need_the_least_friction():
     # come from the top, whose normals give no closure
     assert observed_contact_mu(ObservedSurface.from_views(views), _down_grasp(width=0.03))[0] == -1.0
     assert len(observed_contact_mu(ObservedSurface.from_views([]), _down_grasp())) == 1
+
+
+def test_a_surface_cropped_around_the_grasps_gives_them_the_same_contacts():
+    rng = np.random.default_rng(2)
+    far = _face(0.02, rng) + [0.4, 0.0, 0.0]  # another block 40 cm away
+    views = [(np.concatenate([_face(0.02, rng), far]), np.array([0.5, 0.0, 0.3])),
+             (_face(-0.02, rng), np.array([-0.5, 0.0, 0.3])), (_top(rng), np.array([0.0, 0.0, 0.5]))]
+    shifted = _down_grasp().transformed(make_transform(np.eye(3), [0.01, 0.0, 0.0]))
+    grasps = GraspSet.concatenate([_down_grasp(), _down_grasp(width=0.03), shifted])
+    full, cropped = ObservedSurface.from_views(views), ObservedSurface.from_views(views, around=grasps)
+    assert len(cropped.points) < len(full.points) and np.all(cropped.points[:, 0] < 0.3)  # the far block is gone
+    np.testing.assert_array_equal(observed_contact_mu(cropped, grasps), observed_contact_mu(full, grasps))
+    assert len(ObservedSurface.from_views(views, around=GraspSet.empty()).points) == 0
