@@ -1,10 +1,13 @@
 """Mock clutter-removal benchmark: declutter/grasp success over seeds, and cycle time by stage.
 
     python benchmarks/app.py [--config configs/app/mock_demo.yaml] [--seeds 0-9] [--checkpoint C.pt]
+        [--estimator model_free|learned|hybrid]
 
 Every run uses the config's mock world (noise and camera-mount error as configured) with the
-scene seed replaced; the estimator is the config's, or the learned checkpoint given by
-``--checkpoint`` (then the section of RESULTS.md is ``app_<checkpoint name>``).  Stage times are
+scene seed replaced; the estimator is the config's, or the one ``--estimator`` / ``--checkpoint``
+name (``--checkpoint`` alone runs that checkpoint ``learned``).  The section of RESULTS.md is
+``app`` for the config's estimator, else ``app_model_free``, ``app_<checkpoint name>`` or
+``app_hybrid_<checkpoint name>``.  Stage times are
 per cycle, averaged over all cycles of all runs: capture (moves to both views + frames), estimate, select+plan, execute.
 
 ``--oracle-ranking`` is a diagnostic of the analytic mock: before planning, only the candidates the
@@ -32,9 +35,14 @@ from _results import write_section  # noqa: E402
 
 import robot_app.clutter  # noqa: E402
 from estimator.geometry import invert  # noqa: E402
-from robot_app.app_config import EstimatorSpec, load_app_config  # noqa: E402
+from robot_app.app_config import load_app_config  # noqa: E402
 from robot_app.backends.registry import parse_mock  # noqa: E402
 from robot_app.session import open_session  # noqa: E402
+
+
+def _shown(path: Path) -> str:
+    """A checkpoint path as the summary shows it: relative to the working directory when inside it."""
+    return (path.relative_to(Path.cwd()) if path.is_relative_to(Path.cwd()) else path).as_posix()
 
 
 def seed_list(text: str) -> list[int]:
@@ -66,14 +74,28 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", default="configs/app/mock_demo.yaml")
     parser.add_argument("--seeds", default="0-9", help="e.g. 0-9 or 1,4,7")
-    parser.add_argument("--checkpoint", type=Path, default=None, help="run this learned checkpoint instead")
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="run this checkpoint instead of the config's (learned, unless --estimator says hybrid)")
+    parser.add_argument("--estimator", choices=["model_free", "learned", "hybrid"], default=None,
+                        help="estimator type instead of the config's")
     parser.add_argument("--oracle-ranking", action="store_true",
                         help="diagnostic: plan only candidates the analytic mock would hold (module docstring)")
     parser.add_argument("--section", default=None,
                         help="section of RESULTS.md (default: app, or app_<checkpoint name> with --checkpoint)")
     args = parser.parse_args()
     cfg = load_app_config(args.config)
-    section = args.section or ("app" if args.checkpoint is None else f"app_{args.checkpoint.stem}")
+    kind = args.estimator or ("learned" if args.checkpoint is not None else cfg.estimator.type)
+    checkpoint = args.checkpoint.resolve() if args.checkpoint is not None else cfg.estimator.checkpoint
+    if kind != "model_free" and checkpoint is None:
+        parser.error(f"--estimator {kind} needs --checkpoint (the config names none)")
+    if (kind, checkpoint) != (cfg.estimator.type, cfg.estimator.checkpoint):
+        cfg = dataclasses.replace(cfg, estimator=dataclasses.replace(
+            cfg.estimator, type=kind, checkpoint=None if kind == "model_free" else checkpoint))
+        default_section = {"model_free": "app_model_free", "learned": f"app_{checkpoint.stem}",
+                           "hybrid": f"app_hybrid_{checkpoint.stem}"}[kind]
+    else:
+        default_section = "app"
+    section = args.section or default_section
     if args.oracle_ranking:
         if parse_mock(cfg.mock).physics != "none":
             parser.error("--oracle-ranking needs the analytic mock (mock.physics: none)")
@@ -81,8 +103,6 @@ def main() -> int:
         current: list = []
         robot_app.clutter.select_candidates = oracle_selection(robot_app.clutter.select_candidates,
                                                                lambda: current[-1])
-    if args.checkpoint is not None:
-        cfg = dataclasses.replace(cfg, estimator=EstimatorSpec(type="learned", checkpoint=args.checkpoint.resolve()))
     rows, stages, cycles = [], {}, 0
     successes = objects = attempts = 0
     tmp = Path(tempfile.mkdtemp(prefix="crossgrasp-bench-"))
@@ -106,7 +126,7 @@ def main() -> int:
     per_cycle = {k: v / cycles for k, v in stages.items()}
     mock = parse_mock(cfg.mock)
     lines = [
-        f"- estimator: `{cfg.estimator.type}`{'' if args.checkpoint is None else f' ({args.checkpoint.as_posix()})'}; "
+        f"- estimator: `{cfg.estimator.type}`{'' if checkpoint is None else f' ({_shown(checkpoint)})'}; "
         f"mock: depth noise {'on' if mock.depth_noise else 'off'}, "
         f"camera-mount error {mock.mount_error_m * 1e3:.1f} mm / {mock.mount_error_deg} deg, "
         f"friction mu {mock.friction_mu}, scene {mock.scene.layout} x {mock.scene.num_objects} "

@@ -191,22 +191,25 @@ class EstimatorSpec:
     """Which grasp estimator runs.
 
     Attributes:
-        type: ``model_free`` (antipodal sampling on the observed clouds) or ``learned`` (a checkpoint).
-        checkpoint: path of a crossgrasp checkpoint (``learned``), relative to the app config.
-        device: torch device for ``learned``: ``cpu``, ``cuda``, ``cuda:N`` or ``mps`` (checked to exist
-            when the config loads).
-        seed: seed of the estimator's sampling.
-        max_grasps: candidates returned per cycle.
+        type: ``model_free`` (antipodal sampling on the observed clouds), ``learned`` (a checkpoint)
+            or ``hybrid`` (both at once, their grasps in one list, each with its own score:
+            ``robot_app.estimators.HybridEstimator``).
+        checkpoint: path of a crossgrasp checkpoint (``learned``, ``hybrid``), relative to the app config.
+        device: torch device of the checkpoint: ``cpu``, ``cuda``, ``cuda:N`` or ``mps`` (checked to
+            exist when the config loads).
+        seed: seed of the model-free sampling.
+        max_grasps: candidates the model-free sampler returns per cycle.
     """
 
-    type: Literal["model_free", "learned"] = "model_free"
+    type: Literal["model_free", "learned", "hybrid"] = "model_free"
     checkpoint: Path | None = None
     device: str = "cpu"
     seed: int = 0
     max_grasps: int = 50
 
     def __post_init__(self) -> None:
-        check(self.type != "learned" or self.checkpoint is not None, "checkpoint", "required when type is learned")
+        check(self.type == "model_free" or self.checkpoint is not None, "checkpoint",
+              f"required when type is {self.type}")
         check(re.fullmatch(r"cpu|cuda(:\d+)?|mps", self.device) is not None, "device",
               f"must be cpu, cuda, cuda:N or mps, got {self.device!r}")
         check(self.seed >= 0, "seed", f"must be >= 0, got {self.seed}")
@@ -281,7 +284,7 @@ def load_app_config(path: str | Path) -> AppConfig:
         estimator = EstimatorSpec(**{**estimator.__dict__, "checkpoint": resolve(estimator.checkpoint)})
         if not estimator.checkpoint.is_file():
             raise ConfigError(f"file not found: {estimator.checkpoint}", source=str(path), key="estimator.checkpoint")
-    if estimator.type == "learned":
+    if estimator.type != "model_free":
         _check_device_exists(estimator.device, str(path))
     backends = {}
     for kind in ("robot", "camera", "gripper"):

@@ -40,6 +40,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--confirm-real-robot", action="store_true",
                    help="required to move a real robot (backend: real)")
     p.add_argument("--seed", type=int_at_least(0), default=None, help="override the mock world's seed (>= 0)")
+    p.add_argument("--estimator", choices=["model_free", "learned", "hybrid"], default=None,
+                   help="override estimator.type (learned and hybrid run the config's checkpoint)")
     p.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return p
 
@@ -73,6 +75,8 @@ def _main(args: argparse.Namespace) -> int:
         cfg = load_app_config(args.config)
         if args.max_attempts is not None:
             cfg = dataclasses.replace(cfg, stop=dataclasses.replace(cfg.stop, max_attempts=args.max_attempts))
+        if args.estimator is not None:
+            cfg = dataclasses.replace(cfg, estimator=dataclasses.replace(cfg.estimator, type=args.estimator))
     except (ConfigError, ValueError) as exc:
         print(f"clutter-removal: config error: {exc}", file=sys.stderr)
         return EXIT_CONFIG
@@ -82,7 +86,7 @@ def _main(args: argparse.Namespace) -> int:
         return EXIT_CONFIG
 
     bad_input: tuple[type[Exception], ...] = (ConfigError,)
-    if cfg.estimator.type == "learned":  # torch only for the learned estimator
+    if cfg.estimator.type != "model_free":  # torch only for a checkpoint
         from estimator.model.checkpoint import CheckpointError
 
         bad_input = (ConfigError, CheckpointError)

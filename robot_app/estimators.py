@@ -1,22 +1,51 @@
-"""Build the estimator named by the app config (learned checkpoint or model-free sampler)."""
+"""Build the estimator named by the app config (learned checkpoint, model-free sampler, or both)."""
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
+from numpy.typing import NDArray
+
+from estimator.grasp import GraspSet
 from estimator.gripper import GripperConfig
 from robot_app.app_config import EstimatorSpec
 from robot_app.clutter import GraspPredictor
 
-__all__ = ["make_estimator"]
+__all__ = ["HybridEstimator", "make_estimator"]
+
+
+class HybridEstimator:
+    """The grasps of two estimators in one list, each keeping its own score (``estimator.type: hybrid``).
+
+    The learned network and the model-free sampler miss different objects (the network flat ones,
+    whose training labels the table blocks; the sampler those whose far side is unseen), so
+    together they propose more than either.  Both run at once, in two threads (torch and most of
+    the sampler's numpy work release the GIL).
+    """
+
+    def __init__(self, first: GraspPredictor, second: GraspPredictor) -> None:
+        self.parts = (first, second)
+        self.name = f"{first.name}+{second.name}"
+        self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="estimate")
+
+    def predict(self, ref: NDArray, aux: NDArray | None = None, T_ref_aux: NDArray | None = None) -> GraspSet:
+        jobs = [self._pool.submit(p.predict, ref, aux, T_ref_aux) for p in self.parts]
+        return GraspSet.concatenate([job.result() for job in jobs])
+
+
+def _model_free(spec: EstimatorSpec, gripper: GripperConfig) -> GraspPredictor:
+    from estimator.model_free import ModelFreeConfig, ModelFreeEstimator
+
+    return ModelFreeEstimator(gripper, ModelFreeConfig(max_grasps=spec.max_grasps, seed=spec.seed))
 
 
 def make_estimator(spec: EstimatorSpec, gripper: GripperConfig) -> GraspPredictor:
-    """The estimator of ``spec``; torch is imported only for ``learned``."""
+    """The estimator of ``spec``; torch is imported only for ``learned`` and ``hybrid``."""
     if spec.type == "model_free":
-        from estimator.model_free import ModelFreeConfig, ModelFreeEstimator
-
-        return ModelFreeEstimator(gripper, ModelFreeConfig(max_grasps=spec.max_grasps, seed=spec.seed))
+        return _model_free(spec, gripper)
     import estimator
 
     if not spec.checkpoint.exists():
         raise FileNotFoundError(f"estimator checkpoint not found: {spec.checkpoint}")
-    return estimator.load(spec.checkpoint, device=spec.device)
+    learned = estimator.load(spec.checkpoint, device=spec.device)
+    return learned if spec.type == "learned" else HybridEstimator(learned, _model_free(spec, gripper))

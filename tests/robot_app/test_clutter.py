@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import socket
 
 import numpy as np
@@ -200,6 +201,16 @@ def test_cli_runs_the_demo_config_with_the_model_free_estimator(tmp_path, capsys
     assert (tmp_path / "cli" / "report.html").exists()
 
 
+def test_cli_estimator_override_needs_the_configs_checkpoint(tmp_path, capsys):
+    text = (REPO / "configs" / "app" / "mock_demo.yaml").read_text()
+    text = text.replace("robot_config: ../robot/cr5.yaml", f"robot_config: {REPO / 'configs/robot/cr5.yaml'}")
+    text = re.sub(r"\n  type: \w+\n(  checkpoint: .*\n)?", "\n  type: model_free\n", text, count=1)
+    path = tmp_path / "demo.yaml"
+    path.write_text(text)
+    assert cli_main(["--config", str(path), "--estimator", "hybrid"]) == 2
+    assert "checkpoint: required when type is hybrid" in capsys.readouterr().err
+
+
 def test_cli_refuses_bad_configs_and_unconfirmed_real_robots(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text(f"robot_config: {REPO / 'configs/robot/cr5.yaml'}\nstop: {{max_attempts: 0}}\n")
@@ -266,7 +277,8 @@ def test_an_estimator_crash_or_ctrl_c_also_ends_in_safe_stop(tmp_path):
     assert world.stops == 1 and events[-1]["kind"] == "summary"
 
 
-def test_a_learned_checkpoint_plugs_into_the_app(tmp_path, capsys):
+@pytest.mark.parametrize(("kind", "suffix"), [("learned", ""), ("hybrid", "+model_free_antipodal")])
+def test_a_learned_checkpoint_plugs_into_the_app(tmp_path, capsys, kind, suffix):
     from estimator.inference import GraspEstimator
     from estimator.model.config import load_estimator_config
 
@@ -274,15 +286,15 @@ def test_a_learned_checkpoint_plugs_into_the_app(tmp_path, capsys):
     GraspEstimator.from_config(load_estimator_config(REPO / "configs/estimator/tiny.yaml"), seed=0).save(checkpoint)
     text = (REPO / "configs" / "app" / "mock_demo.yaml").read_text()
     text = text.replace("robot_config: ../robot/cr5.yaml", f"robot_config: {REPO / 'configs/robot/cr5.yaml'}")
-    text = text.replace("  type: model_free\n", "  type: learned\n  checkpoint: tiny.pt\n")
+    text = re.sub(r"\n  type: \w+\n(  checkpoint: .*\n)?", f"\n  type: {kind}\n  checkpoint: tiny.pt\n", text, count=1)
     path = tmp_path / "learned.yaml"
     path.write_text(text)
     code = cli_main(["--config", str(path), "--run-dir", str(tmp_path / "run"), "--max-attempts", "1"])
     out = capsys.readouterr().out
     assert code == 0, out
-    assert f"estimator=cross_view_post:{checkpoint}" in out  # the summary names what ran
+    assert f"estimator=cross_view_post:{checkpoint}{suffix}" in out  # the summary names what ran
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["estimator"] == f"cross_view_post:{checkpoint}" and summary["final_state"] == "DONE"
+    assert summary["estimator"] == f"cross_view_post:{checkpoint}{suffix}" and summary["final_state"] == "DONE"
     checkpoint.unlink()
     assert cli_main(["--config", str(path)]) == 2
     assert "estimator.checkpoint: file not found" in capsys.readouterr().err
