@@ -46,6 +46,8 @@ RUN: dict[str, Run] = {
         as_run="hand-eye-calibrate solve --from {capture}", why="the capture folder of the mock run above"),
     "clutter-removal --config configs/app/mock_demo.yaml": Run(
         extra="--max-attempts 1", why="one grasp attempt instead of up to twelve"),
+    "clutter-removal --config configs/app/mock_demo.yaml --estimator model_free": Run(
+        extra="--max-attempts 1", why="one grasp attempt instead of up to twelve"),
     "python -m robot_app.report runs/<timestamp>": Run(
         as_run="python -m robot_app.report {run}", why="the run folder of the demo above"),
     "python -m robot_app.report --index runs/": Run(),
@@ -68,6 +70,8 @@ SKIPPED: dict[str, str] = {
     ".ci/run": "`make test` in a fresh clone",
     "pytest -m hardware": "needs the lab robot and camera",
     "python benchmarks/app.py": "a benchmark over ten seeds (minutes); `make bench` runs it",
+    "python benchmarks/app.py --seeds 30-49 --checkpoint checkpoints/cpu_small_topdown.pt --estimator hybrid":
+        "a benchmark over twenty seeds, about 5 min",
     "python benchmarks/mock_ceiling.py": "a dense grasp search over twenty scenes, about 30 min on 2 cores",
     "python benchmarks/eval_agreement.py --data data/cpu --preset cpu": _CPU_DATA,
     "python3 -m venv .venv": "GPU install: creates another environment and needs the network",
@@ -185,8 +189,8 @@ def test_readme_commands_run_from_the_root_of_a_fresh_checkout(tmp_path):
             (capture,) = (root / "runs" / "calibration").iterdir()
             filled["capture"] = str(capture.relative_to(root))
         if readme.startswith("clutter-removal"):
-            (run,) = [p for p in (root / "runs").iterdir() if re.fullmatch(r"\d{8}-\d{6}(-\d+)?", p.name)]
-            filled["run"] = str(run.relative_to(root))
+            runs = [p for p in (root / "runs").iterdir() if re.fullmatch(r"\d{8}-\d{6}(-\d+)?", p.name)]
+            filled["run"] = str(max(runs, key=lambda p: p.stat().st_mtime_ns).relative_to(root))  # this one's
     print("\n".join(timings))
     # what the README promises about these runs
     assert (root / filled["capture"] / "hand_eye.yaml").is_file()

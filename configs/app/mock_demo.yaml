@@ -1,10 +1,12 @@
-# `make demo`: clear 5 objects from a simulated table with the model-free estimator.
+# `make demo`: clear 5 objects from a simulated table with the cross-view network fine-tuned on
+# top-down views and the model-free sampler together (`--estimator model_free` runs the sampler alone).
 # The mock camera has RealSense-like depth noise and a camera mount that is 2 mm / 0.5 deg off
 # the configured one, as a real hand-eye calibration would be.
 robot_config: ../robot/cr5.yaml
 backend: mock
 estimator:
-  type: model_free
+  type: hybrid
+  checkpoint: ../../checkpoints/cpu_small_topdown.pt
   seed: 0
 mock:
   seed: 3

@@ -21,6 +21,15 @@ CUBE_ID = 102  # cube_50: 5 cm
 CUBE_HALF_M = 0.025
 
 
+def demo_data() -> dict:
+    """configs/app/mock_demo.yaml as a dict with absolute paths, to be written anywhere."""
+    data = yaml.safe_load(DEMO.read_text())
+    data["robot_config"] = str(ROBOT)
+    if data["estimator"].get("checkpoint"):
+        data["estimator"]["checkpoint"] = str((DEMO.parent / data["estimator"]["checkpoint"]).resolve())
+    return data
+
+
 def robot_with_cell(tmp_path: Path, **cell_changes) -> Path:
     """A copy of the lab robot YAML whose cell is the lab cell with ``cell_changes``; returns its path."""
     cell = yaml.safe_load(CELL.read_text()) | cell_changes

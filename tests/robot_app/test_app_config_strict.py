@@ -10,15 +10,12 @@ import yaml
 
 from estimator.config import ConfigError
 from robot_app.app_config import load_app_config
-
-REPO = Path(__file__).resolve().parents[2]
-DEMO = REPO / "configs" / "app" / "mock_demo.yaml"
+from tests.robot_app.app_helpers import DEMO, demo_data
 
 
 def _demo(tmp_path: Path, text_changes: dict[str, str] | None = None, **changes) -> Path:
     """configs/app/mock_demo.yaml with an absolute robot_config, top-level ``changes`` and raw YAML edits."""
-    data = yaml.safe_load(DEMO.read_text())
-    data["robot_config"] = str(REPO / "configs" / "robot" / "cr5.yaml")
+    data = demo_data()
     data.update(changes)
     text = yaml.safe_dump(data)
     for old, new in (text_changes or {}).items():

@@ -21,12 +21,12 @@ from robot_app.session import open_session
 from sim.scenes import SceneConfig
 from tests.robot_app.app_helpers import (
     CELL,
-    DEMO,
     REPO,
     ROBOT,
     TopObjectEstimator,
     app_config,
     cube_scene,
+    demo_data,
     robot_with_cell,
 )
 
@@ -79,8 +79,7 @@ def test_backend_sections_may_not_restate_cell_facts(tmp_path):
     with pytest.raises(ConfigError, match="state it once, in the cell YAML") as info:
         load_app_config(tmp_path / "lab.yaml")
     assert info.value.key == "robot.settings.speed_factor_percent"
-    demo = yaml.safe_load(DEMO.read_text())
-    demo["robot_config"] = str(ROBOT)
+    demo = demo_data()
     demo["mock"]["scene"]["workspace_size_m"] = [0.5, 0.5]
     (tmp_path / "demo.yaml").write_text(yaml.safe_dump(demo))
     with pytest.raises(ConfigError, match="state it once") as info:

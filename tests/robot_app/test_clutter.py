@@ -187,17 +187,20 @@ def test_camera_timeout_ends_in_safe_stop(tmp_path, read):
     assert events[-1]["kind"] == "summary"
 
 
-def test_cli_runs_the_demo_config_with_the_model_free_estimator(tmp_path, capsys):
+@pytest.mark.parametrize(("argv", "name"), [([], "cpu_small_topdown.pt+model_free_antipodal"),
+                                            (["--estimator", "model_free"], "estimator          model_free_antipodal")])
+def test_cli_runs_the_demo_config_with_its_estimator_or_the_sampler_alone(tmp_path, capsys, argv, name):
     scene = cube_scene(tmp_path / "scene.json")
     text = (REPO / "configs" / "app" / "mock_demo.yaml").read_text()
     text = text.replace("robot_config: ../robot/cr5.yaml", f"robot_config: {REPO / 'configs/robot/cr5.yaml'}")
+    text = text.replace("../../checkpoints/", f"{REPO / 'checkpoints'}/")
     text = text.replace("  seed: 3\n", f"  seed: 3\n  scene_file: {scene}\n", 1)
     path = tmp_path / "demo.yaml"
     path.write_text(text)
-    code = cli_main(["--config", str(path), "--run-dir", str(tmp_path / "cli")])
+    code = cli_main(["--config", str(path), "--run-dir", str(tmp_path / "cli"), *argv])
     out = capsys.readouterr().out
     assert code == 0, out
-    assert "model_free_antipodal" in out and "declutter rate" in out and "cycle  0: SUCCESS" in out
+    assert name in out and "declutter rate" in out and "cycle  0: SUCCESS" in out
     assert (tmp_path / "cli" / "report.html").exists()
 
 

@@ -198,6 +198,7 @@ def test_full_disk_while_the_cli_writes_the_report(tmp_path, monkeypatch, capsys
     Scene(seed=-1, layout="test", object_ids=np.zeros(0, np.int64), poses=np.zeros((0, 4, 4))).save(scene)
     text = (REPO / "configs" / "app" / "mock_demo.yaml").read_text()
     text = text.replace("robot_config: ../robot/cr5.yaml", f"robot_config: {REPO / 'configs/robot/cr5.yaml'}")
+    text = text.replace("../../checkpoints/", f"{REPO / 'checkpoints'}/")
     text = text.replace("  seed: 3\n", f"  seed: 3\n  scene_file: {scene}\n", 1)
     config = tmp_path / "demo.yaml"
     config.write_text(text)

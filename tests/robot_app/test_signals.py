@@ -19,8 +19,8 @@ import pytest
 import yaml
 
 from robot_app.runlog import read_events
+from tests.robot_app.app_helpers import REPO, demo_data
 
-REPO = Path(__file__).resolve().parents[2]
 TIMEOUT_S = 600  # the whole process, start to exit (slow shared machines included)
 
 
@@ -45,8 +45,8 @@ def _states(events_path: Path) -> list[str]:
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_clutter_removal_stops_safely_on_a_signal(tmp_path, sig):
-    data = yaml.safe_load((REPO / "configs" / "app" / "mock_demo.yaml").read_text())
-    data["robot_config"] = str(REPO / "configs" / "robot" / "cr5.yaml")
+    data = demo_data()
+    data["estimator"] = {"type": "model_free"}  # the stop, not the estimator, is under test
     data["mock"].update(time_scale=1.0, depth_noise=None)  # motions take their real duration
     data["mock"]["scene"]["num_objects"] = 1
     config = tmp_path / "app.yaml"
