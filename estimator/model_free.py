@@ -38,7 +38,7 @@ from estimator.config import check
 from estimator.geometry import transform_points
 from estimator.grasp import GraspSet
 from estimator.gripper import GripperConfig
-from estimator.observed import oriented_normals
+from estimator.observed import ObservedSurface
 from estimator.pointcloud import fit_table_plane, voxel_first_indices
 
 __all__ = ["ModelFreeConfig", "ModelFreeEstimator"]
@@ -146,14 +146,14 @@ class ModelFreeEstimator:
         """
         pts, nrm, tab = [], [], []
         plane = None
-        for p, eye in views:
-            p = p[voxel_first_indices(p, self.config.voxel_m)]
-            if len(p) < self.config.normal_neighbours:
+        for cloud, eye in views:
+            view = ObservedSurface.from_views([(cloud, eye)], self.config.voxel_m, self.config.normal_neighbours)
+            if len(view.points) == 0:
                 continue
-            mask, up, offset = self._table(p)
+            mask, up, offset = self._table(view.points)
             plane = plane or ((up, offset) if offset is not None else None)
-            pts.append(p)
-            nrm.append(oriented_normals(p, np.broadcast_to(eye, p.shape), self.config.normal_neighbours))
+            pts.append(view.points)
+            nrm.append(view.normals)
             tab.append(mask)
         if not pts:
             return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool), np.array([0.0, 0.0, -1.0]), None
