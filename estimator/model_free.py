@@ -35,10 +35,9 @@ from estimator.boxes import (
     lowest_finger_height,
 )
 from estimator.config import check
-from estimator.geometry import transform_points
 from estimator.grasp import GraspSet
 from estimator.gripper import GripperConfig
-from estimator.observed import ObservedSurface
+from estimator.observed import ObservedSurface, views_in_ref
 from estimator.pointcloud import fit_table_plane, voxel_first_indices
 
 __all__ = ["ModelFreeConfig", "ModelFreeEstimator"]
@@ -117,14 +116,7 @@ class ModelFreeEstimator:
         """Grasps in the reference camera frame from (N, 3) clouds, each in its own camera frame."""
         cfg = self.config
         rng = np.random.default_rng(cfg.seed)
-        ref = np.asarray(ref, dtype=np.float64).reshape(-1, 3)
-        views = [(ref, np.zeros(3))]
-        if aux is not None:
-            if T_ref_aux is None:
-                raise ValueError("an auxiliary cloud needs T_ref_aux")
-            T = np.asarray(T_ref_aux, dtype=np.float64)
-            views.append((transform_points(T, np.asarray(aux, dtype=np.float64).reshape(-1, 3)), T[:3, 3]))
-        points, normals, table, up, table_offset = self._fuse(views)
+        points, normals, table, up, table_offset = self._fuse(views_in_ref(ref, aux, T_ref_aux))
         if len(points) < cfg.normal_neighbours:
             return GraspSet.empty()
         candidates = np.flatnonzero(~table)

@@ -28,10 +28,11 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from estimator.analysis import FingerContacts, force_closure_mu
+from estimator.geometry import transform_points
 from estimator.grasp import GraspSet
 from estimator.pointcloud import voxel_first_indices
 
-__all__ = ["ObservedSurface", "observed_contact_mu", "oriented_normals"]
+__all__ = ["ObservedSurface", "observed_contact_mu", "oriented_normals", "views_in_ref"]
 
 
 def oriented_normals(points: NDArray, viewpoints: NDArray, neighbours: int) -> NDArray[np.float64]:
@@ -42,6 +43,20 @@ def oriented_normals(points: NDArray, viewpoints: NDArray, neighbours: int) -> N
     flip = np.einsum("ij,ij->i", normals, viewpoints - points) < 0
     normals[flip] *= -1.0
     return normals
+
+
+def views_in_ref(ref: NDArray, aux: NDArray | None = None,
+                 T_ref_aux: NDArray | None = None) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """(cloud (M, 3), camera position (3,)) per view in the reference camera frame, for
+    :meth:`ObservedSurface.from_views`: the reference cloud at the origin, the aux cloud moved by
+    ``T_ref_aux`` (required with it) with its camera at ``T_ref_aux``'s translation."""
+    views = [(np.asarray(ref, dtype=np.float64).reshape(-1, 3), np.zeros(3))]
+    if aux is not None:
+        if T_ref_aux is None:
+            raise ValueError("an auxiliary cloud needs T_ref_aux")
+        T = np.asarray(T_ref_aux, dtype=np.float64)
+        views.append((transform_points(T, np.asarray(aux, dtype=np.float64).reshape(-1, 3)), T[:3, 3]))
+    return views
 
 
 @dataclass(frozen=True)

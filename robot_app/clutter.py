@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from estimator.cell import Box
 from estimator.geometry import look_at, transform_points
 from estimator.grasp import GraspSet
-from estimator.observed import ObservedSurface, observed_contact_mu
+from estimator.observed import ObservedSurface, observed_contact_mu, views_in_ref
 from estimator.pointcloud import cloud_from_depth, voxel_first_indices
 from robot_app.app_config import AppConfig, ObservationConfig
 from robot_app.aux_view import occluded_seen
@@ -335,10 +335,8 @@ class ClutterRemoval:
         mu_max = self.cfg.selection.observed_friction_mu
         if mu_max is None:
             return None
-        views = [(ref_cloud, np.zeros(3))]
-        if aux_cloud is not None:
-            views.append((transform_points(T_ref_aux, aux_cloud), T_ref_aux[:3, 3]))
-        mu = observed_contact_mu(ObservedSurface.from_views(views, around=grasps_ref), grasps_ref)
+        surface = ObservedSurface.from_views(views_in_ref(ref_cloud, aux_cloud, T_ref_aux), around=grasps_ref)
+        mu = observed_contact_mu(surface, grasps_ref)
         return (mu > 0) & (mu <= mu_max + 1e-9)
 
     def _select_and_plan(self, grasps_ref: GraspSet, views: _Views, scene_base: NDArray,
