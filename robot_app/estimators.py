@@ -5,6 +5,7 @@ from __future__ import annotations
 from concurrent.futures import ThreadPoolExecutor
 
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from estimator.grasp import GraspSet
 from estimator.gripper import GripperConfig
@@ -20,7 +21,9 @@ class HybridEstimator:
     The learned network and the model-free sampler propose grasps on different objects: planning only
     what the mock would hold, ``cpu_small_topdown.pt`` reaches 61 % of the objects of seeds 10-29 and
     the sampler 62 %, both together 71 %.  Both run at once, in two threads (torch and most of the
-    sampler's numpy work release the GIL).
+    sampler's numpy work release the GIL), each with one thread in the native pools below it (OpenBLAS,
+    OpenMP: torch's, Open3D's): nested pools oversubscribe the cores and spin.  On 12 recorded mock
+    cycles on 2 cores that took the hybrid from 0.55-0.60 to 0.44-0.47 s per call.
     """
 
     def __init__(self, first: GraspPredictor, second: GraspPredictor) -> None:
@@ -29,8 +32,16 @@ class HybridEstimator:
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="estimate")
 
     def predict(self, ref: NDArray, aux: NDArray | None = None, T_ref_aux: NDArray | None = None) -> GraspSet:
-        jobs = [self._pool.submit(p.predict, ref, aux, T_ref_aux) for p in self.parts]
-        return GraspSet.concatenate([job.result() for job in jobs])
+        # OpenBLAS's thread count is one per process, so it is set here, around both parts; OpenMP's is
+        # per thread, so each worker sets its own.
+        with threadpool_limits(1, user_api="blas"):
+            jobs = [self._pool.submit(_one_openmp_thread, p, ref, aux, T_ref_aux) for p in self.parts]
+            return GraspSet.concatenate([job.result() for job in jobs])
+
+
+def _one_openmp_thread(part: GraspPredictor, ref: NDArray, aux: NDArray | None, T_ref_aux: NDArray | None) -> GraspSet:
+    with threadpool_limits(1, user_api="openmp"):
+        return part.predict(ref, aux, T_ref_aux)
 
 
 def _model_free(spec: EstimatorSpec, gripper: GripperConfig) -> GraspPredictor:

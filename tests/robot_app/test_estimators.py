@@ -6,6 +6,8 @@ import threading
 
 import numpy as np
 import pytest
+import torch
+from threadpoolctl import threadpool_info
 
 from estimator.config import ConfigError
 from estimator.geometry import viewpoint_to_rotation
@@ -22,10 +24,29 @@ class Fixed:
 
     def predict(self, ref, aux=None, T_ref_aux=None):
         self.threads.append(threading.get_ident())
+        self.pools = _pool_threads()
         self.seen.append((ref, aux, T_ref_aux))
         R = viewpoint_to_rotation(np.tile([[0.0, 0.0, 1.0]], (self.n, 1)), np.zeros(self.n))
         return GraspSet.create(score=np.full(self.n, self.score), width=0.05, rotation=R,
                                translation=np.zeros((self.n, 3)), depth=0.02)
+
+
+def _pool_threads() -> dict[str, set[int]]:
+    """Thread counts of the native pools loaded (OpenBLAS, OpenMP), by kind."""
+    out: dict[str, set[int]] = {}
+    for pool in threadpool_info():
+        out.setdefault(pool["user_api"], set()).add(pool["num_threads"])
+    return out
+
+
+def test_the_hybrid_runs_its_parts_with_single_threaded_native_pools_and_restores_them():
+    torch.ones(1)  # torch's OpenMP is loaded
+    before = _pool_threads()
+    net, sampler = Fixed("net", 1, 0.4), Fixed("sampler", 1, 1.5)
+    HybridEstimator(net, sampler).predict(np.zeros((10, 3)))
+    for part in (net, sampler):
+        assert part.pools == {"blas": {1}, "openmp": {1}}
+    assert _pool_threads() == before
 
 
 def test_the_hybrid_returns_both_estimators_grasps_with_their_own_scores():
