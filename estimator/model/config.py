@@ -244,6 +244,10 @@ class LossConfig:
         dirdis: direction-discriminative term L_dis on non-matches, margin 1 - cos(theta).
         regression: ``smooth_l1`` (GSNet's code) or ``l2`` (the paper's text).
         view_mu_threshold: a grasp counts for view graspness when 0 < mu <= this (GSNet 0.6).
+        score_zero_mu: grasps needing at least this friction get score label 0, like no grasp, and
+            the label falls log-linearly from the batch's smallest mu to it; None = GSNet's label
+            (zero at the batch's largest mu).  For a gripper whose pads hold mu 0.5, 0.6 (the next
+            value of the 0.1-step label grid) makes the score rank what the pads can hold.
     """
 
     objectness_weight: float = 1.0
@@ -256,6 +260,7 @@ class LossConfig:
     dirdis: bool = True
     regression: Literal["smooth_l1", "l2"] = "smooth_l1"
     view_mu_threshold: float = 0.6
+    score_zero_mu: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("objectness_weight", "graspness_weight", "view_weight", "score_weight", "width_weight",
@@ -263,6 +268,8 @@ class LossConfig:
             value = getattr(self, name)
             check(value >= 0, name, f"must be >= 0, got {value}")
         check(self.view_mu_threshold > 0, "view_mu_threshold", f"must be > 0, got {self.view_mu_threshold}")
+        check(self.score_zero_mu is None or self.score_zero_mu > 0, "score_zero_mu",
+              f"must be > 0 or null, got {self.score_zero_mu}")
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,8 @@ Label conventions (graspnet.md 3.1): mu <= 0 means "no grasp" (invalid, or colli
 collision mask is given); view graspness counts 0 < mu <= 0.6 over the A x D cells / (A * D),
 min-max normalised over the views per seed; the score label of the chosen view is
 ln(u_max / mu) / (ln(u_max / u_min) + 1e-6) where mu > 0 and width <= max width, else 0,
-with u_max / u_min over the whole batch; the width label is in metres (the loss compares the
-prediction with width x 10).
+with u_max / u_min over the whole batch (``loss.score_zero_mu`` fixes u_max and drops the grasps
+needing more); the width label is in metres (the loss compares the prediction with width x 10).
 """
 
 from __future__ import annotations
@@ -172,6 +172,7 @@ def assign_seed_labels(
     grasps: Sequence[Sequence[GraspTargets]],
     grid: GraspGridConfig,
     view_mu_threshold: float = 0.6,
+    score_zero_mu: float | None = None,
 ) -> SeedLabels:
     """Per-seed labels from per-object grasp labels and poses (GSNet label generation).
 
@@ -181,9 +182,11 @@ def assign_seed_labels(
         grasps: per batch item, the objects' grasp labels (an empty list: no grasp anywhere).
         grid: V, A, D and the widest valid grasp.
         view_mu_threshold: mu bound of the view-graspness count (GSNet 0.6).
+        score_zero_mu: grasps needing at least this friction get score 0, like no grasp, and it is
+            u_max of the score label; None = GSNet's (u_max the largest mu of the batch).
 
     Returns:
-        SeedLabels; score labels use u_max / u_min over the whole batch.
+        SeedLabels; score labels use u_min (and without ``score_zero_mu`` u_max) over the whole batch.
     """
     if len(grasps) != seed_xyz.shape[0]:
         raise ValueError(f"grasps has {len(grasps)} scenes for a batch of {seed_xyz.shape[0]}")
@@ -227,9 +230,11 @@ def assign_seed_labels(
         hi = view_graspness.max(dim=-1, keepdim=True).values
         view_graspness = (view_graspness - lo) / (hi - lo + 1e-5)
         positive = (mu_top > 0) & (width_top <= grid.max_width_m)
+        if score_zero_mu is not None:
+            positive &= mu_top < score_zero_mu
         score = torch.zeros_like(mu_top)
         if bool(positive.any()):
-            u_max = mu_top[positive].max()
+            u_max = mu_top[positive].max() if score_zero_mu is None else torch.tensor(score_zero_mu, device=device)
             u_min = mu_top[positive].min()
             score[positive] = torch.log(u_max / mu_top[positive]) / (torch.log(u_max / u_min) + 1e-6)
     return SeedLabels(view_graspness=view_graspness, score=score, width=width_top, rotation=rotation)

@@ -87,7 +87,7 @@ class TrainingModel(nn.Module):
         stage = self.net.seed_stage(batch.ref, batch.aux, batch.T_ref_aux if batch.aux is not None else None,
                                     generator=generator)
         seeds = assign_seed_labels(stage.seed_xyz, stage.view_index, batch.grasps, self.config.model.grid,
-                                   self.config.loss.view_mu_threshold)
+                                   self.config.loss.view_mu_threshold, self.config.loss.score_zero_mu)
         output = self.net.grasp_stage(stage, seeds.rotation, generator=generator)
         labels = GraspLabels(objectness=batch.objectness, graspness=batch.graspness, seeds=seeds)
         terms = compute_loss(output, labels, self.config.loss, batch.pairs if batch.aux is not None else None)

@@ -104,6 +104,20 @@ def test_seed_labels_identity_pose_follow_gsnet_conventions():
     np.testing.assert_allclose(labels.rotation[0, 1].numpy(), viewpoint_to_rotation(-views[7], 0.0)[0], atol=1e-6)
 
 
+def test_a_score_zero_mu_fixes_u_max_and_drops_the_grasps_needing_more():
+    obj = _object([[0.0, 0.0, 0.5]], [(5, {(0, 0): 0.2, (1, 0): 0.5, (2, 0): 0.6, (3, 0): 1.2})])
+    labels = assign_seed_labels(torch.tensor([[[0.0, 0.0, 0.5]]]), torch.tensor([[5]]), [[obj]],
+                                GraspGridConfig(), score_zero_mu=0.6)
+    den = math.log(0.6 / 0.2) + 1e-6  # u_min 0.2 of the grasps kept, u_max the bound
+    assert float(labels.score[0, 0, 0, 0]) == pytest.approx(1.0, rel=1e-5)
+    assert float(labels.score[0, 0, 1, 0]) == pytest.approx(math.log(1.2) / den, rel=1e-5)
+    assert float(labels.score[0, 0, 2, 0]) == 0.0 and float(labels.score[0, 0, 3, 0]) == 0.0
+    # view graspness keeps its own bound (0.6): 0.2, 0.5 and 0.6 count
+    gsnet = assign_seed_labels(torch.tensor([[[0.0, 0.0, 0.5]]]), torch.tensor([[5]]), [[obj]], GraspGridConfig())
+    assert torch.equal(labels.view_graspness, gsnet.view_graspness)
+    assert float(gsnet.score[0, 0, 2, 0]) > 0  # GSNet's label keeps mu 0.6 (u_max 1.2)
+
+
 def test_seed_labels_rotate_views_and_apply_collision():
     grid = GraspGridConfig()
     views = generate_views(300)
