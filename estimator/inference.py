@@ -176,8 +176,8 @@ class GraspEstimator:
         if inf.collision.enabled and len(grasps):
             grasps = grasps[~collision_mask(grasps, np.concatenate([ref_pts, aux_in_ref]), inf.collision)]
         if inf.table.enabled and len(grasps):
-            # the plane from the network's sample of the reference view: RANSAC on the full cloud
-            # (1e5 points) cost 0.85 s a call for the same plane
+            # the plane from the network's sample of the reference view: the full cloud (1e5 points)
+            # gives the same plane
             grasps = grasps[~below_table_mask(grasps, net_ref.numpy().astype(np.float64), inf)]
         if inf.nms.enabled:
             grasps = grasps.nms(inf.nms.translation_thresh_m, np.deg2rad(inf.nms.rotation_thresh_deg))

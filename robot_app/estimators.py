@@ -22,7 +22,7 @@ class HybridEstimator:
     what the mock would hold, ``cpu_small_topdown.pt`` reaches 61 % of the objects of seeds 10-29 and
     the sampler 62 %, both together 71 %.  Both run at once, in two threads (torch and most of the
     sampler's numpy work release the GIL), each with one thread in the native pools below it (OpenBLAS,
-    OpenMP: torch's, Open3D's): nested pools oversubscribe the cores and spin.  On 12 recorded mock
+    and the OpenMP that torch runs on): nested pools oversubscribe the cores and spin.  On 12 recorded mock
     cycles on 2 cores that took the hybrid from 0.55-0.60 to 0.44-0.47 s per call.
     """
 
