@@ -29,13 +29,13 @@ class HybridEstimator:
     def __init__(self, first: GraspPredictor, second: GraspPredictor) -> None:
         self.parts = (first, second)
         self.name = f"{first.name}+{second.name}"
-        self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="estimate")
 
     def predict(self, ref: NDArray, aux: NDArray | None = None, T_ref_aux: NDArray | None = None) -> GraspSet:
         # OpenBLAS's thread count is one per process, so it is set here, around both parts; OpenMP's is
-        # per thread, so each worker sets its own.
-        with threadpool_limits(1, user_api="blas"):
-            jobs = [self._pool.submit(_one_openmp_thread, p, ref, aux, T_ref_aux) for p in self.parts]
+        # per thread, so each worker sets its own.  The workers live for one call (starting two
+        # threads costs well under a millisecond), so no pool outlives the estimator.
+        with threadpool_limits(1, user_api="blas"), ThreadPoolExecutor(2, thread_name_prefix="estimate") as pool:
+            jobs = [pool.submit(_one_openmp_thread, p, ref, aux, T_ref_aux) for p in self.parts]
             return GraspSet.concatenate([job.result() for job in jobs])
 
 
