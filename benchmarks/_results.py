@@ -13,7 +13,14 @@ from pathlib import Path
 from estimator.io import atomic_write_text
 
 RESULTS = Path(__file__).with_name("RESULTS.md")
+REPO = RESULTS.parents[1]
 HEADER = "# Benchmark results\n\nEach section is rewritten by the script named in it; numbers come from that command.\n"
+
+
+def repo_path(path: str | Path) -> str:
+    """A path as the sections show it: relative to the repository when inside it."""
+    path = Path(path).resolve()
+    return path.relative_to(REPO).as_posix() if path.is_relative_to(REPO) else path.as_posix()
 
 
 def machine() -> str:

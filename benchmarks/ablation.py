@@ -34,7 +34,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _results import RESULTS, write_section  # noqa: E402
+from _results import RESULTS, repo_path, write_section  # noqa: E402
 
 from estimator.config import int_at_least  # noqa: E402
 from estimator.data.layout import SPLITS_HELP, resolve_splits, split_scenes  # noqa: E402
@@ -225,8 +225,8 @@ def report(evals: dict[int, dict[int, dict]], args: argparse.Namespace) -> list[
     header += ["predict [s/frame]", "train [min]"]
     lines = [
         f"- budget: every row {args.steps} steps of `grasp-train` (batch 1, seed 0 unless listed), "
-        f"`{args.config.relative_to(ROOT) if args.config.is_relative_to(ROOT) else args.config}` with the "
-        f"row's switches, data `{_shown(args.data)}` (train split, {_train_frames(args)} frames: "
+        f"`{repo_path(args.config)}` with the "
+        f"row's switches, data `{repo_path(args.data)}` (train split, {_train_frames(args)} frames: "
         f"{args.steps / _train_frames(args):.2f} epoch); 1 thread per run",
         f"- eval: views {args.anns} of every scene of {', '.join(splits)}; aux view uniform among the "
         f"scene's other views (seed {args.aux_seed}); AP in percent, SDF force-closure contacts",
@@ -273,11 +273,6 @@ def report(evals: dict[int, dict[int, dict]], args: argparse.Namespace) -> list[
     lines.append(f"- spread: `python benchmarks/ablation.py train --row {BASELINE} --seed 1` and "
                  f"`... --row {FULL} --seed 1`; then `python benchmarks/ablation.py eval`")
     return lines
-
-
-def _shown(path: Path) -> str:
-    path = Path(path).resolve()
-    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 
 
 def _train_frames(args: argparse.Namespace) -> int:

@@ -31,18 +31,13 @@ import numpy as np
 # Run as a script: its own folder gives _results, the repository root gives the packages.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _results import write_section  # noqa: E402
+from _results import repo_path, write_section  # noqa: E402
 
 import robot_app.clutter  # noqa: E402
 from estimator.geometry import invert  # noqa: E402
-from robot_app.app_config import load_app_config  # noqa: E402
+from robot_app.app_config import ESTIMATOR_TYPES, load_app_config  # noqa: E402
 from robot_app.backends.registry import parse_mock  # noqa: E402
 from robot_app.session import open_session  # noqa: E402
-
-
-def _shown(path: Path) -> str:
-    """A checkpoint path as the summary shows it: relative to the working directory when inside it."""
-    return (path.relative_to(Path.cwd()) if path.is_relative_to(Path.cwd()) else path).as_posix()
 
 
 def seed_list(text: str) -> list[int]:
@@ -76,7 +71,7 @@ def main() -> int:
     parser.add_argument("--seeds", default="0-9", help="e.g. 0-9 or 1,4,7")
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="run this checkpoint instead of the config's (learned, unless --estimator says hybrid)")
-    parser.add_argument("--estimator", choices=["model_free", "learned", "hybrid"], default=None,
+    parser.add_argument("--estimator", choices=ESTIMATOR_TYPES, default=None,
                         help="estimator type instead of the config's")
     parser.add_argument("--oracle-ranking", action="store_true",
                         help="diagnostic: plan only candidates the analytic mock would hold (module docstring)")
@@ -126,7 +121,7 @@ def main() -> int:
     per_cycle = {k: v / cycles for k, v in stages.items()}
     mock = parse_mock(cfg.mock)
     lines = [
-        f"- estimator: `{cfg.estimator.type}`{'' if checkpoint is None else f' ({_shown(checkpoint)})'}; "
+        f"- estimator: `{cfg.estimator.type}`{'' if checkpoint is None else f' ({repo_path(checkpoint)})'}; "
         f"mock: depth noise {'on' if mock.depth_noise else 'off'}, "
         f"camera-mount error {mock.mount_error_m * 1e3:.1f} mm / {mock.mount_error_deg} deg, "
         f"friction mu {mock.friction_mu}, scene {mock.scene.layout} x {mock.scene.num_objects} "

@@ -11,7 +11,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -19,6 +19,7 @@ from estimator.config import ConfigError, check, load_config, resolve_path
 from robot_app.backends.registry import BackendSpec, parse_backend, parse_mock
 
 __all__ = [
+    "ESTIMATOR_TYPES",
     "AppConfig",
     "EstimatorSpec",
     "ObservationConfig",
@@ -53,6 +54,8 @@ class SegmentationConfig:
 
 
 AUX_CHOICES = ("first_reachable", "occlusion")
+EstimatorType = Literal["model_free", "learned", "hybrid"]
+ESTIMATOR_TYPES: tuple[str, ...] = get_args(EstimatorType)
 
 
 @dataclass(frozen=True)
@@ -201,7 +204,7 @@ class EstimatorSpec:
         max_grasps: candidates the model-free sampler returns per cycle.
     """
 
-    type: Literal["model_free", "learned", "hybrid"] = "model_free"
+    type: EstimatorType = "model_free"
     checkpoint: Path | None = None
     device: str = "cpu"
     seed: int = 0

@@ -23,6 +23,7 @@ import sys
 from pathlib import Path
 
 from estimator.config import ConfigError, int_at_least
+from robot_app.app_config import ESTIMATOR_TYPES
 
 __all__ = ["main"]
 
@@ -40,7 +41,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--confirm-real-robot", action="store_true",
                    help="required to move a real robot (backend: real)")
     p.add_argument("--seed", type=int_at_least(0), default=None, help="override the mock world's seed (>= 0)")
-    p.add_argument("--estimator", choices=["model_free", "learned", "hybrid"], default=None,
+    p.add_argument("--estimator", choices=ESTIMATOR_TYPES, default=None,
                    help="override estimator.type (learned and hybrid run the config's checkpoint)")
     p.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return p
