@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import re
 import socket
 
 import numpy as np
 import pytest
+import yaml
 
 from estimator.geometry import make_transform, viewpoint_to_rotation
 from estimator.grasp import GraspSet
@@ -19,7 +19,14 @@ from robot_app.kinematics import RobotModel
 from robot_app.runlog import read_events
 from robot_app.session import open_session
 from sim.scenes import Scene
-from tests.robot_app.app_helpers import REPO, TopObjectEstimator, app_config, cube_scene, robot_with_cell
+from tests.robot_app.app_helpers import (
+    REPO,
+    TopObjectEstimator,
+    app_config,
+    cube_scene,
+    demo_data,
+    robot_with_cell,
+)
 
 MOTION_STATES = [State.HOME, State.MOVE_REF, State.MOVE_AUX, State.PREGRASP, State.APPROACH, State.LIFT,
                  State.PLACE]
@@ -191,12 +198,10 @@ def test_camera_timeout_ends_in_safe_stop(tmp_path, read):
                                             (["--estimator", "model_free"], "estimator          model_free_antipodal")])
 def test_cli_runs_the_demo_config_with_its_estimator_or_the_sampler_alone(tmp_path, capsys, argv, name):
     scene = cube_scene(tmp_path / "scene.json")
-    text = (REPO / "configs" / "app" / "mock_demo.yaml").read_text()
-    text = text.replace("robot_config: ../robot/cr5.yaml", f"robot_config: {REPO / 'configs/robot/cr5.yaml'}")
-    text = text.replace("../../checkpoints/", f"{REPO / 'checkpoints'}/")
-    text = text.replace("  seed: 3\n", f"  seed: 3\n  scene_file: {scene}\n", 1)
+    data = demo_data()
+    data["mock"]["scene_file"] = str(scene)
     path = tmp_path / "demo.yaml"
-    path.write_text(text)
+    path.write_text(yaml.safe_dump(data))
     code = cli_main(["--config", str(path), "--run-dir", str(tmp_path / "cli"), *argv])
     out = capsys.readouterr().out
     assert code == 0, out
@@ -205,11 +210,11 @@ def test_cli_runs_the_demo_config_with_its_estimator_or_the_sampler_alone(tmp_pa
 
 
 def test_cli_estimator_override_needs_the_configs_checkpoint(tmp_path, capsys):
-    text = (REPO / "configs" / "app" / "mock_demo.yaml").read_text()
-    text = text.replace("robot_config: ../robot/cr5.yaml", f"robot_config: {REPO / 'configs/robot/cr5.yaml'}")
-    text = re.sub(r"\n  type: \w+\n(  checkpoint: .*\n)?", "\n  type: model_free\n", text, count=1)
+    data = demo_data()
+    del data["estimator"]["checkpoint"]
+    data["estimator"]["type"] = "model_free"
     path = tmp_path / "demo.yaml"
-    path.write_text(text)
+    path.write_text(yaml.safe_dump(data))
     assert cli_main(["--config", str(path), "--estimator", "hybrid"]) == 2
     assert "checkpoint: required when type is hybrid" in capsys.readouterr().err
 
@@ -287,11 +292,10 @@ def test_a_learned_checkpoint_plugs_into_the_app(tmp_path, capsys, kind, suffix)
 
     checkpoint = tmp_path / "tiny.pt"
     GraspEstimator.from_config(load_estimator_config(REPO / "configs/estimator/tiny.yaml"), seed=0).save(checkpoint)
-    text = (REPO / "configs" / "app" / "mock_demo.yaml").read_text()
-    text = text.replace("robot_config: ../robot/cr5.yaml", f"robot_config: {REPO / 'configs/robot/cr5.yaml'}")
-    text = re.sub(r"\n  type: \w+\n(  checkpoint: .*\n)?", f"\n  type: {kind}\n  checkpoint: tiny.pt\n", text, count=1)
+    data = demo_data()
+    data["estimator"].update(type=kind, checkpoint="tiny.pt")
     path = tmp_path / "learned.yaml"
-    path.write_text(text)
+    path.write_text(yaml.safe_dump(data))
     code = cli_main(["--config", str(path), "--run-dir", str(tmp_path / "run"), "--max-attempts", "1"])
     out = capsys.readouterr().out
     assert code == 0, out

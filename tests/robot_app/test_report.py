@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from estimator.html_report import gl3d_bundle_path
 from robot_app.cli import main as cli_main
@@ -17,7 +18,7 @@ from robot_app.runlog import read_events
 from sim.scenes import Scene
 from tests.report_fixtures import TOO_WIDE_M
 from tests.report_helpers import figure_specs, full_disk_on, text_of, values
-from tests.robot_app.app_helpers import REPO
+from tests.robot_app.app_helpers import demo_data
 
 
 def cycle_section(page: str, cycle: int) -> str:
@@ -196,12 +197,10 @@ def test_full_disk_while_rebuilding_a_report(report_run, tmp_path, monkeypatch, 
 def test_full_disk_while_the_cli_writes_the_report(tmp_path, monkeypatch, capsys):
     scene = tmp_path / "empty_table.json"  # the run ends in its first cycle: table clear
     Scene(seed=-1, layout="test", object_ids=np.zeros(0, np.int64), poses=np.zeros((0, 4, 4))).save(scene)
-    text = (REPO / "configs" / "app" / "mock_demo.yaml").read_text()
-    text = text.replace("robot_config: ../robot/cr5.yaml", f"robot_config: {REPO / 'configs/robot/cr5.yaml'}")
-    text = text.replace("../../checkpoints/", f"{REPO / 'checkpoints'}/")
-    text = text.replace("  seed: 3\n", f"  seed: 3\n  scene_file: {scene}\n", 1)
+    data = demo_data()
+    data["mock"]["scene_file"] = str(scene)
     config = tmp_path / "demo.yaml"
-    config.write_text(text)
+    config.write_text(yaml.safe_dump(data))
     full_disk_on(monkeypatch, "report.html")
     run = tmp_path / "cli"
     code = cli_main(["--config", str(config), "--run-dir", str(run)])
