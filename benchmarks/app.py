@@ -37,14 +37,8 @@ import robot_app.clutter  # noqa: E402
 from estimator.geometry import invert  # noqa: E402
 from robot_app.app_config import ESTIMATOR_TYPES, load_app_config  # noqa: E402
 from robot_app.backends.registry import parse_mock  # noqa: E402
+from robot_app.clutter_bench import parse_seeds  # noqa: E402
 from robot_app.session import open_session  # noqa: E402
-
-
-def seed_list(text: str) -> list[int]:
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(s) for s in text.split(",")]
 
 
 def oracle_selection(select, world_of):
@@ -73,6 +67,11 @@ def main() -> int:
                         help="run this checkpoint instead of the config's (learned, unless --estimator says hybrid)")
     parser.add_argument("--estimator", choices=ESTIMATOR_TYPES, default=None,
                         help="estimator type instead of the config's")
+    parser.add_argument("--ranker", type=Path, default=None,
+                        help="order the candidates with this grasp ranker checkpoint instead of the config's order")
+    parser.add_argument("--no-ranker", action="store_true",
+                        help="order the candidates by observed contacts (selection.observed_friction_mu 0.5) "
+                             "instead of the config's ranker")
     parser.add_argument("--oracle-ranking", action="store_true",
                         help="diagnostic: plan only candidates the analytic mock would hold (module docstring)")
     parser.add_argument("--section", default=None,
@@ -90,6 +89,12 @@ def main() -> int:
                            "hybrid": f"app_hybrid_{checkpoint.stem}"}[kind]
     else:
         default_section = "app"
+    if args.ranker is not None or args.no_ranker:
+        ranker = None if args.no_ranker else args.ranker.resolve()
+        cfg = dataclasses.replace(cfg, selection=dataclasses.replace(
+            cfg.selection, ranker=ranker, observed_friction_mu=0.5 if ranker is None else None))
+        if ranker != load_app_config(args.config).selection.ranker:
+            default_section += "_no_ranker" if ranker is None else f"_{ranker.stem}"
     section = args.section or default_section
     if args.oracle_ranking:
         if parse_mock(cfg.mock).physics != "none":
@@ -102,7 +107,7 @@ def main() -> int:
     successes = objects = attempts = 0
     tmp = Path(tempfile.mkdtemp(prefix="crossgrasp-bench-"))
     t0 = time.perf_counter()
-    for seed in seed_list(args.seeds):
+    for seed in parse_seeds(args.seeds):
         with open_session(cfg, run_dir=tmp / f"seed_{seed}", seed=seed, report=False) as session:
             if args.oracle_ranking:
                 current.append(session.devices.mock_world)
@@ -125,7 +130,9 @@ def main() -> int:
         f"mock: depth noise {'on' if mock.depth_noise else 'off'}, "
         f"camera-mount error {mock.mount_error_m * 1e3:.1f} mm / {mock.mount_error_deg} deg, "
         f"friction mu {mock.friction_mu}, scene {mock.scene.layout} x {mock.scene.num_objects} "
-        f"({mock.scene.object_split} objects); selection.observed_friction_mu {cfg.selection.observed_friction_mu}"
+        f"({mock.scene.object_split} objects); candidate order: "
+        + (f"ranker {repo_path(cfg.selection.ranker)}" if cfg.selection.ranker is not None
+           else f"selection.observed_friction_mu {cfg.selection.observed_friction_mu}")
         + ("; **oracle ranking** (only candidates the mock would hold are planned)" if args.oracle_ranking else ""),
         f"- declutter rate **{100 * dr:.1f} %** ({successes}/{objects} objects), grasp success rate "
         f"**{100 * gsr:.1f} %** ({successes}/{attempts} attempts), {len(rows)} seeded runs, "

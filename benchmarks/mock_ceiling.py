@@ -34,12 +34,12 @@ import trimesh
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from _results import write_section  # noqa: E402
-from app import seed_list  # noqa: E402
 
 from estimator.geometry import generate_views, viewpoint_to_rotation  # noqa: E402
 from robot_app.app_config import load_app_config  # noqa: E402
 from robot_app.backends.mock.devices import MockWorld  # noqa: E402
 from robot_app.backends.registry import parse_mock  # noqa: E402
+from robot_app.clutter_bench import parse_seeds  # noqa: E402
 from robot_app.kinematics import RobotModel  # noqa: E402
 from sim import ObjectLibrary, World  # noqa: E402
 
@@ -86,7 +86,7 @@ def main() -> int:
     openings = (model.gripper.max_width_m, SMALL_OPENING_M)
     per_name: dict[str, list[tuple[float, float]]] = defaultdict(list)  # name -> [(alone, in scene)]
     t0 = time.perf_counter()
-    for seed in seed_list(args.seeds):
+    for seed in parse_seeds(args.seeds):
         shared = MockWorld.create(dataclasses.replace(mock, seed=seed), model, library, cfg.base_dir)
         for object_id in shared.world.object_ids:
             mesh = shared.world.posed_mesh(object_id)

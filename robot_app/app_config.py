@@ -8,6 +8,7 @@ names the backend and the section of the same name holds its settings, e.g.::
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -119,6 +120,10 @@ class SelectionConfig:
             are tried first, each group best score first; null = the estimator's order alone.
             Set it to about the pads' friction.  The cameras see one side of an object, so a
             candidate without such contacts is not rejected, only tried later.
+        ranker: a grasp ranker checkpoint (``estimator.ranker``; relative to the app config):
+            candidates are tried most probable to hold first, as it judges them from the observed
+            surface of both views; null = the order above.  Replaces ``observed_friction_mu``
+            (the ranker sees the observed contacts' friction itself), so set one of the two.
     """
 
     max_candidates: int = 30
@@ -130,8 +135,11 @@ class SelectionConfig:
     collision_voxel_m: float = 0.004
     failed_grasp_radius_m: float = 0.03
     observed_friction_mu: float | None = None
+    ranker: Path | None = None
 
     def __post_init__(self) -> None:
+        check(self.ranker is None or self.observed_friction_mu is None, "ranker",
+              "and observed_friction_mu both order the candidates; set one of them")
         check(self.max_candidates >= 1, "max_candidates", "must be >= 1")
         check(0 <= self.max_width_excess_m <= 0.03, "max_width_excess_m",
               f"must be in [0, 0.03] m, got {self.max_width_excess_m}")
@@ -289,6 +297,11 @@ def load_app_config(path: str | Path) -> AppConfig:
             raise ConfigError(f"file not found: {estimator.checkpoint}", source=str(path), key="estimator.checkpoint")
     if estimator.type != "model_free":
         _check_device_exists(estimator.device, str(path))
+    selection = cfg.selection
+    if selection.ranker is not None:
+        selection = dataclasses.replace(selection, ranker=resolve(selection.ranker))
+        if not selection.ranker.is_file():
+            raise ConfigError(f"file not found: {selection.ranker}", source=str(path), key="selection.ranker")
     backends = {}
     for kind in ("robot", "camera", "gripper"):
         spec = getattr(cfg, kind)
@@ -297,5 +310,5 @@ def load_app_config(path: str | Path) -> AppConfig:
             parse_backend(kind, spec, source=str(path))  # validate now; the factory parses again to build
         backends[kind] = spec
     parse_mock(cfg.mock, source=str(path))
-    return AppConfig(**{**cfg.__dict__, "robot_config": robot_config, "estimator": estimator, **backends,
-                        "base_dir": base})
+    return AppConfig(**{**cfg.__dict__, "robot_config": robot_config, "estimator": estimator, "selection": selection,
+                        **backends, "base_dir": base})

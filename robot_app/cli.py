@@ -87,7 +87,7 @@ def _main(args: argparse.Namespace) -> int:
         return EXIT_CONFIG
 
     bad_input: tuple[type[Exception], ...] = (ConfigError,)
-    if cfg.estimator.type != "model_free":  # torch only for a checkpoint
+    if cfg.estimator.type != "model_free" or cfg.selection.ranker is not None:  # torch only for a checkpoint
         from estimator.model.checkpoint import CheckpointError
 
         bad_input = (ConfigError, CheckpointError)

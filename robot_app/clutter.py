@@ -68,6 +68,30 @@ class GraspPredictor(Protocol):
         """Grasps in the reference camera frame from (N, 3) clouds, each in its own camera frame."""
 
 
+class CandidateScorer(Protocol):
+    """What the app needs from a grasp ranker (``estimator.ranker.GraspRanker``, test double)."""
+
+    def probability(self, surface: ObservedSurface, grasps: GraspSet) -> NDArray[np.float64]:
+        """(N,) chance that each grasp holds; grasps and surface in one frame."""
+
+
+@dataclass(frozen=True)
+class CandidateView:
+    """One cycle's candidates as selection left them (for ``on_candidates``: ranker training data).
+
+    Attributes:
+        cycle: the cycle number.
+        grasps_ref: the estimator's grasps, reference camera frame.
+        clouds: (ref cloud, aux cloud or None, T_ref_aux or None) as the estimator got them.
+        ranked: [(index into grasps_ref, T_base_grasp at the fingertips)] in the order they are tried.
+    """
+
+    cycle: int
+    grasps_ref: GraspSet
+    clouds: tuple[NDArray, NDArray | None, NDArray | None]
+    ranked: list[tuple[int, NDArray[np.float64]]]
+
+
 class State(enum.Enum):
     INIT = "INIT"
     HOME = "HOME"
@@ -230,7 +254,8 @@ class ClutterRemoval:
 
     def __init__(self, config: AppConfig, model: RobotModel, robot: GuardedRobot, camera: Camera, gripper: Gripper,
                  estimator: GraspPredictor, runlog: RunLog, count_objects: Callable[[], int] | None = None,
-                 on_cycle: Callable[[dict], None] | None = None) -> None:
+                 on_cycle: Callable[[dict], None] | None = None, ranker: CandidateScorer | None = None,
+                 on_candidates: Callable[[CandidateView], None] | None = None) -> None:
         self.cfg = config
         self.model = model
         self.robot = robot
@@ -240,6 +265,8 @@ class ClutterRemoval:
         self.log = runlog
         self.count_objects = count_objects
         self.on_cycle = on_cycle
+        self.ranker = ranker
+        self.on_candidates = on_candidates
         self.period_s = model.cell.controller_period_s
         self._state = State.INIT
         self._n = _Counters()
@@ -328,34 +355,42 @@ class ClutterRemoval:
                 aux, q_aux_meas, T_base_aux = self._capture("aux")
         return _Views(ref, aux, T_base_ref, T_base_aux, q_ref_meas, q_aux_meas)
 
-    def _observed_preferred(self, grasps_ref: GraspSet, ref_cloud: NDArray, aux_cloud: NDArray | None,
-                            T_ref_aux: NDArray | None) -> NDArray[np.bool_] | None:
-        """(N,) candidates whose observed contacts need at most ``selection.observed_friction_mu``
-        (reference camera frame, both views); None when that option is off."""
+    def _candidate_order(self, grasps_ref: GraspSet, ref_cloud: NDArray, aux_cloud: NDArray | None,
+                         T_ref_aux: NDArray | None) -> tuple[NDArray[np.bool_] | None, NDArray | None]:
+        """(preferred, key) for ``select_candidates`` from the observed surface of both views
+        (reference camera frame): the ranker's probability as the key when there is one; else the
+        candidates whose observed contacts need at most ``selection.observed_friction_mu``
+        preferred; else neither (the estimator's order)."""
         mu_max = self.cfg.selection.observed_friction_mu
-        if mu_max is None:
-            return None
+        if self.ranker is None and mu_max is None:
+            return None, None
         surface = ObservedSurface.from_views(views_in_ref(ref_cloud, aux_cloud, T_ref_aux), around=grasps_ref)
+        if self.ranker is not None:
+            return None, self.ranker.probability(surface, grasps_ref)
         mu = observed_contact_mu(surface, grasps_ref)
-        return (mu > 0) & (mu <= mu_max + 1e-9)
+        return (mu > 0) & (mu <= mu_max + 1e-9), None
 
     def _select_and_plan(self, grasps_ref: GraspSet, views: _Views, scene_base: NDArray,
                          clouds: tuple[NDArray, NDArray | None, NDArray | None],
                          ) -> tuple[int, GraspPlan, NDArray] | None:
-        """The first candidate (preferred, then best score first) that passes the filters and plans,
-        or None; ``clouds`` = (ref cloud, aux cloud, T_ref_aux) as the estimator got them."""
+        """The first candidate (in ``_candidate_order``) that passes the filters and plans, or None;
+        ``clouds`` = (ref cloud, aux cloud, T_ref_aux) as the estimator got them."""
         grasps_base = grasps_ref.transformed(views.T_base_ref)
         with self._enter(State.SELECT):
             failed = np.array(self._n.failed_grasps).reshape(-1, 3)
-            preferred = self._observed_preferred(grasps_ref, *clouds)
+            preferred, key = self._candidate_order(grasps_ref, *clouds)
             ranked, rejected = select_candidates(grasps_base, self.model.gripper, self.cfg, self.model.cell, failed,
-                                                 preferred)
+                                                 preferred, key)
             scene = None
             if self.cfg.selection.collision_check:
                 scene = scene_base[voxel_first_indices(scene_base, self.cfg.selection.collision_voxel_m)]
         self.log.event("candidates", cycle=self._n.cycles, total=len(grasps_ref), passed=len(ranked),
                        rejected={r.name: int(n) for r, n in rejected.items()},
-                       **({} if preferred is None else {"observed_preferred": int(preferred.sum())}))
+                       **({} if preferred is None else {"observed_preferred": int(preferred.sum())}),
+                       **({} if key is None else {"ranked_by": "ranker",
+                                                  "best_probability": float(np.max(key, initial=0.0))}))
+        if self.on_candidates is not None:
+            self.on_candidates(CandidateView(self._n.cycles, grasps_ref, clouds, ranked))
         with self._enter(State.PLAN):
             q_start = self.robot.joint_positions()
             for rank, (index, T_base_grasp) in enumerate(ranked[: self.cfg.selection.max_candidates]):

@@ -131,11 +131,19 @@ class BenchRun:
     aux_view_s: float = 0.0
 
 
-def _seeds(text: str) -> list[int]:
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(s) for s in text.split(",")]
+def parse_seeds(text: str) -> list[int]:
+    """Seeds from ``"A-B"`` (inclusive) or ``"A,B,C"``; ValueError naming the text otherwise."""
+    try:
+        if "-" in text:
+            a, b = text.split("-")
+            seeds = list(range(int(a), int(b) + 1))
+        else:
+            seeds = [int(s) for s in text.split(",")]
+    except ValueError:
+        raise ValueError(f"seeds must be A-B or A,B,C with integers A <= B, got {text!r}") from None
+    if not seeds:
+        raise ValueError(f"seeds {text!r} name no seed (A-B needs A <= B)")
+    return seeds
 
 
 def _state_spans(events: list[dict]) -> list[tuple[dict, float]]:
@@ -520,7 +528,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     if args.full:
         args.rounds, args.seeds = 100, "0-4"
     if args.quick:
-        args.rounds, args.seeds, args.layouts = 1, str(_seeds(args.seeds)[0]), "pile"
+        args.rounds, args.seeds, args.layouts = 1, str(parse_seeds(args.seeds)[0]), "pile"
     args.controlled = None
     if not args.quick and not args.checkpoint:
         args.checkpoint, args.controlled = list(SHIPPED), [CONTROLLED]
@@ -538,7 +546,7 @@ def main(argv: list[str] | None = None) -> int:
                       seed=cfg.estimator.seed, device=cfg.estimator.device, controlled=args.controlled)
     objects = None if args.objects is None else [int(i) for i in args.objects.split(",")]
     t0 = time.perf_counter()
-    runs = run_benchmark(cfg, rows, args.layouts.split(","), _seeds(args.seeds), args.rounds, object_ids=objects,
+    runs = run_benchmark(cfg, rows, args.layouts.split(","), parse_seeds(args.seeds), args.rounds, object_ids=objects,
                          mount_error_m=1e-3 * args.mount_error_mm, mount_error_deg=args.mount_error_deg,
                          workers=args.workers)
     lines = report_lines(runs, args)

@@ -43,8 +43,8 @@ def execution_pose(grasps_base: GraspSet, i: int) -> NDArray[np.float64]:
 
 def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppConfig, cell: CellConfig,
                       failed_base: NDArray | None = None, preferred: NDArray | None = None,
-                      ) -> tuple[list[tuple[int, NDArray[np.float64]]], Counter]:
-    """Candidates that pass the cheap filters, preferred ones first, each group best score first.
+                      key: NDArray | None = None) -> tuple[list[tuple[int, NDArray[np.float64]]], Counter]:
+    """Candidates that pass the cheap filters, preferred ones first, each group highest key first.
 
     Args:
         grasps_base: the estimator's grasps moved into the base frame.
@@ -55,7 +55,9 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
             the run; candidates within
             ``selection.failed_grasp_radius_m`` of one go after all others, so a failure is not
             simply repeated.
-        preferred: (N,) bool, candidates to try before the others; None = score order alone.
+        preferred: (N,) bool, candidates to try before the others; None = key order alone.
+        key: (N,) the order to try candidates in, highest first (a grasp ranker's probability);
+            None = the estimator's score.  ``selection.min_score`` always applies to the score.
 
     Returns:
         ([(index into grasps_base, T_base_grasp for planning)], Counter of rejections by reason).
@@ -66,7 +68,8 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
     cos_tilt = np.cos(np.deg2rad(sel.max_tilt_deg))
     out = []
     first = np.zeros(len(grasps_base), dtype=bool) if preferred is None else np.asarray(preferred, dtype=bool)
-    for i in np.lexsort((-grasps_base.score, ~first)):  # stable: equal keys keep the estimator's order
+    order_key = grasps_base.score if key is None else np.asarray(key, dtype=np.float64)
+    for i in np.lexsort((-order_key, ~first)):  # stable: equal keys keep the estimator's order
         if grasps_base.score[i] < sel.min_score:
             rejected[CandidateRejection.LOW_SCORE] += 1
         elif grasps_base.width[i] > gripper.max_width_m + sel.max_width_excess_m:

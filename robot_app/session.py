@@ -14,7 +14,7 @@ from pathlib import Path
 
 from robot_app.app_config import AppConfig
 from robot_app.backends.factory import Devices, make_devices
-from robot_app.clutter import ClutterRemoval, GraspPredictor, RunSummary
+from robot_app.clutter import CandidateScorer, CandidateView, ClutterRemoval, GraspPredictor, RunSummary
 from robot_app.estimators import make_estimator
 from robot_app.kinematics import RobotModel
 from robot_app.report import write_report
@@ -72,15 +72,21 @@ class Session:
 
 def open_session(cfg: AppConfig, *, run_dir: Path | None = None, seed: int | None = None,
                  on_cycle: Callable[[dict], None] | None = None, estimator: GraspPredictor | None = None,
-                 devices: Devices | None = None, report: bool = True) -> Session:
+                 devices: Devices | None = None, report: bool = True, ranker: CandidateScorer | None = None,
+                 on_candidates: Callable[[CandidateView], None] | None = None) -> Session:
     """Build and connect everything for ``cfg``; on any failure, release what was opened.
 
-    ``estimator`` and ``devices`` replace the ones the config names (scripted estimators, other
-    device combinations in tests); ``report=False`` skips ``report.html`` (benchmarks that read
-    only the event log).
+    ``estimator``, ``ranker`` and ``devices`` replace the ones the config names (scripted
+    estimators, other device combinations in tests); ``report=False`` skips ``report.html``
+    (benchmarks that read only the event log); ``on_candidates`` sees every cycle's ranked
+    candidates.
     """
     model = RobotModel.from_config(cfg.robot_config)
     estimator = estimator or make_estimator(cfg.estimator, model.gripper)
+    if ranker is None and cfg.selection.ranker is not None:
+        from estimator.ranker import load_ranker  # torch only when a ranker is named
+
+        ranker = load_ranker(cfg.selection.ranker)
     runlog = RunLog(run_dir or RunLog.new_run_dir(cfg.run_root))
     stack = contextlib.ExitStack()
     try:
@@ -90,7 +96,8 @@ def open_session(cfg: AppConfig, *, run_dir: Path | None = None, seed: int | Non
         safety = SafetyLayer(model, cfg.safety)
         robot = GuardedRobot(devices.robot, safety)
         app = ClutterRemoval(cfg, model, robot, devices.camera, devices.gripper, estimator, runlog,
-                             count_objects=devices.count_objects, on_cycle=on_cycle)
+                             count_objects=devices.count_objects, on_cycle=on_cycle, ranker=ranker,
+                             on_candidates=on_candidates)
     except BaseException as exc:
         runlog.event("connect_failed", error=f"{type(exc).__name__}: {exc}")
         stack.close()

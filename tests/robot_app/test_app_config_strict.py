@@ -93,3 +93,15 @@ def test_a_scene_that_cannot_hold_num_objects_says_so(caplog):
         scene = generate_scene(ObjectLibrary(), SceneConfig(num_objects=999), seed=3, object_ids=[100, 102, 105])
     assert 0 < len(scene) <= 3
     assert f"num_objects is 999, but only {len(scene)} could be placed (3 objects to draw from)" in caplog.text
+
+
+def test_a_ranker_that_is_missing_or_set_beside_the_observed_friction_fails_at_load(tmp_path):
+    selection = demo_data()["selection"]
+    both = _demo(tmp_path, selection={**selection, "ranker": "ranker.pt"})
+    with pytest.raises(ConfigError, match=r"selection\.ranker.*observed_friction_mu both order the candidates"):
+        load_app_config(both)
+    missing = _demo(tmp_path, selection={"ranker": "ranker.pt"})
+    with pytest.raises(ConfigError, match=r"selection\.ranker.*file not found: .*ranker\.pt"):
+        load_app_config(missing)
+    (tmp_path / "ranker.pt").write_bytes(b"")
+    assert load_app_config(missing).selection.ranker == tmp_path / "ranker.pt"  # resolved against the config

@@ -166,6 +166,46 @@ def test_observed_contacts_put_a_lower_scored_grasp_on_the_ball_before_one_in_em
         assert chosen == [1] and preferred == [1]
 
 
+class _PreferBall:
+    """A scripted ranker: the grasp whose centre is nearer the observed points holds."""
+
+    def __init__(self):
+        self.given = []
+
+    def probability(self, surface, grasps):
+        d = np.min(np.linalg.norm(grasps.translation[:, None] - surface.points[None], axis=2), axis=1)
+        self.given.append(np.exp(-d / 0.01))
+        return self.given[-1]
+
+
+def test_a_ranker_orders_the_candidates_and_on_candidates_sees_them(tmp_path):
+    pose = make_transform(np.eye(3), [0.0, 0.0, 0.0405])
+    Scene(seed=-1, layout="test", object_ids=np.array([106]), poses=pose[None]).save(tmp_path / "ball.json")
+
+    class BesideFirst(TopObjectEstimator):
+        def predict(self, ref, aux=None, T_ref_aux=None):
+            on_ball = super().predict(ref, aux, T_ref_aux)
+            beside = on_ball.transformed(np.array([[1, 0, 0, 0.1], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]))
+            return GraspSet.concatenate([dataclasses.replace(beside, score=np.array([0.9])), on_ball])
+
+    cfg = app_config(tmp_path, scene_file=tmp_path / "ball.json")
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, observed_friction_mu=None))
+    ranker, views = _PreferBall(), []
+    with open_session(cfg, run_dir=tmp_path / "run", estimator=BesideFirst(width_m=0.09), ranker=ranker,
+                      on_candidates=views.append) as session:
+        summary = session.run()
+    events = read_events(tmp_path / "run" / "events.jsonl")
+    assert summary.successes == summary.attempts == 1
+    assert [e["index"] for e in events if e["kind"] == "chosen"] == [1]  # the ranker's, not the score's
+    candidates = [e for e in events if e["kind"] == "candidates"]
+    assert candidates[0]["ranked_by"] == "ranker"
+    assert candidates[0]["best_probability"] == pytest.approx(ranker.given[0].max())
+    assert ranker.given[0][1] > ranker.given[0][0]
+    assert len(ranker.given) == len(views) == 1  # the second cycle finds the table clear
+    assert [i for i, _ in views[0].ranked] == [1, 0] and len(views[0].grasps_ref) == 2
+    assert views[0].clouds[1] is not None  # both views reach the ranker's surface
+
+
 @pytest.mark.parametrize("kind", ["alarm", "estop", "collision", "disconnect"])
 @pytest.mark.parametrize("call", range(1, len(MOTION_STATES) + 1))
 def test_robot_fault_in_every_motion_state_ends_in_safe_stop(tmp_path, kind, call):

@@ -41,3 +41,17 @@ def test_preferred_candidates_go_first_each_group_in_score_order():
     preferred = np.array([False, True, False, True])
     order = [i for i, _ in select_candidates(grasps, model.gripper, cfg, model.cell, preferred=preferred)[0]]
     assert order == [3, 1, 0, 2]
+
+
+def test_a_ranker_key_replaces_the_score_order_and_min_score_still_applies_to_the_score():
+    cfg = load_app_config(DEMO)
+    model = RobotModel.from_config(cfg.robot_config)
+    centre = np.asarray(model.cell.table_origin_base_m) + [0.0, 0.0, 0.03]
+    down = viewpoint_to_rotation(np.array([[0.0, 0.0, -1.0]] * 4), np.zeros(4))
+    grasps = GraspSet.create(score=[0.9, 0.2, 0.7, 0.4], width=0.05, rotation=down, translation=[centre] * 4,
+                             depth=0.02)
+    key = np.array([0.1, 0.8, 0.3, 0.6])
+    assert [i for i, _ in select_candidates(grasps, model.gripper, cfg, model.cell, key=key)[0]] == [1, 3, 2, 0]
+    picky = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_score=0.3))
+    kept, rejected = select_candidates(grasps, model.gripper, picky, model.cell, key=key)
+    assert [i for i, _ in kept] == [3, 2, 0] and rejected == {CandidateRejection.LOW_SCORE: 1}

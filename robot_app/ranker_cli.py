@@ -1,0 +1,209 @@
+"""``grasp-ranker``: label the app's candidates in the analytic mock, and train a grasp ranker on them.
+
+    grasp-ranker collect --config configs/app/mock_demo.yaml --seeds 1000-1199 --objects seen --out data/ranker
+    grasp-ranker train --data data/ranker --out checkpoints/grasp_ranker.pt [--epochs 20] [--val-fraction 0.15]
+
+``collect`` runs the app on mock scenes (the config's estimator, noise and camera-mount error, the
+scene seed replaced, objects from ``--objects``) and, at every cycle, labels each candidate that
+passed selection's filters with the analytic mock's verdict at the pose and opening the robot
+would execute (``MockWorld.analytic_grasps``), beside its ranker features
+(``estimator.ranker.candidate_features``).  One file per seed, ``seed_<N>.npz``; seeds already
+collected are skipped, so an interrupted run continues where it stopped.
+
+``train`` fits ``estimator.ranker.RankerNet`` on them, the cycles of ``--val-fraction`` of the seeds
+held out to pick the epoch (top-1 hold rate), and writes the checkpoint (weights, config, the
+data's seeds and the history; no optimizer state) atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from estimator.config import ConfigError
+from estimator.geometry import invert
+from estimator.io import atomic_write
+from estimator.observed import ObservedSurface, views_in_ref
+from robot_app.app_config import AppConfig, load_app_config
+from robot_app.backends.registry import parse_mock
+from robot_app.clutter import CandidateView
+from robot_app.clutter_bench import parse_seeds
+from robot_app.session import open_session
+
+EXIT_OK, EXIT_USAGE = 0, 2
+FILE_KEYS = ("grid", "scalars", "held", "cycle")
+
+
+def collect_seed(cfg: AppConfig, seed: int, out: Path, ranker_config) -> tuple[int, int]:
+    """Run one mock scene; write ``out/seed_<seed>.npz`` (grid float16, scalars, held, cycle) atomically.
+    Returns (cycles labelled, candidates labelled)."""
+    from estimator.ranker import RankerFeatures, candidate_features
+
+    feats, held, cycle = [], [], []
+    session_box: list = []
+
+    def label(view: CandidateView) -> None:
+        if not view.ranked:
+            return
+        session = session_box[0]
+        world, gripper = session.devices.mock_world, session.model.gripper
+        idx = np.array([i for i, _ in view.ranked])
+        T_table_base = invert(world.T_base_table)
+        ok, _ = world.analytic_grasps(np.array([T_table_base @ T for _, T in view.ranked]),
+                                      np.array([gripper.opening_for(view.grasps_ref.width[i]) for i in idx]))
+        surface = ObservedSurface.from_views(views_in_ref(*view.clouds), around=view.grasps_ref)
+        feats.append(candidate_features(surface, view.grasps_ref, ranker_config)[idx])
+        held.append(ok)
+        cycle.append(np.full(len(idx), view.cycle))
+
+    with tempfile.TemporaryDirectory(prefix="grasp-ranker-") as tmp:
+        session = open_session(cfg, run_dir=Path(tmp) / "run", seed=seed, report=False, on_candidates=label)
+        session_box.append(session)
+        with session:
+            session.run()
+    f = RankerFeatures.concatenate(feats, ranker_config)
+    arrays = {"grid": f.grid.astype(np.float16), "scalars": f.scalars,
+              "held": np.concatenate(held) if held else np.zeros(0, bool),
+              "cycle": np.concatenate(cycle) if cycle else np.zeros(0, np.int64)}
+    atomic_write(out / f"seed_{seed}.npz", lambda fh: np.savez_compressed(fh, **arrays))
+    return len(feats), len(f)
+
+
+def load_collected(folder: Path):
+    """(features, held (N,), group (N,) = seed * 1000 + cycle, seeds) of every ``seed_<N>.npz`` in ``folder``.
+
+    Raises:
+        FileNotFoundError: no such folder or no file in it.
+        ValueError: a file without the expected arrays (named).
+    """
+    from estimator.ranker import RankerFeatures
+
+    files = sorted(folder.glob("seed_*.npz"), key=lambda p: int(p.stem.split("_")[1]))
+    if not files:
+        raise FileNotFoundError(f"no seed_<N>.npz files in {folder} (run grasp-ranker collect first)")
+    grids, scalars, held, group, seeds = [], [], [], [], []
+    for path in files:
+        seed = int(path.stem.split("_")[1])
+        with np.load(path) as data:
+            missing = [k for k in FILE_KEYS if k not in data]
+            if missing:
+                raise ValueError(f"{path}: missing array(s) {', '.join(missing)}")
+            grids.append(data["grid"])
+            scalars.append(data["scalars"])
+            held.append(data["held"].astype(bool))
+            group.append(seed * 1000 + data["cycle"].astype(np.int64))
+        seeds.append(seed)
+    features = RankerFeatures(np.concatenate(grids), np.concatenate(scalars))
+    return features, np.concatenate(held), np.concatenate(group), seeds
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="grasp-ranker", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    c = sub.add_parser("collect", help="label the app's candidates in the analytic mock")
+    c.add_argument("--config", type=Path, default=Path("configs/app/mock_demo.yaml"), help="app config (mock backend)")
+    c.add_argument("--seeds", required=True, help="scene seeds, e.g. 1000-1199 (keep them apart from benchmark seeds)")
+    c.add_argument("--objects", choices=("seen", "novel", "all"), default="seen",
+                   help="object split of the scenes (default seen: the benchmarks use novel objects)")
+    c.add_argument("--out", type=Path, required=True, help="folder for seed_<N>.npz")
+    t = sub.add_parser("train", help="train a ranker on collected candidates")
+    t.add_argument("--data", type=Path, required=True, help="folder written by collect")
+    t.add_argument("--out", type=Path, required=True, help="checkpoint to write")
+    t.add_argument("--epochs", type=int, default=20)
+    t.add_argument("--batch", type=int, default=256)
+    t.add_argument("--lr", type=float, default=1e-3)
+    t.add_argument("--val-fraction", type=float, default=0.15, help="fraction of the seeds held out (default 0.15)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    return parser
+
+
+def _collect(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from estimator.ranker import RankerConfig
+
+    cfg = load_app_config(args.config)
+    if cfg.backend != "mock" or parse_mock(cfg.mock).physics != "none":
+        print("grasp-ranker: collect needs the analytic mock (backend: mock, mock.physics: none)", file=sys.stderr)
+        return EXIT_USAGE
+    mock = dict(cfg.mock)
+    mock["scene"] = {**mock.get("scene", {}), "object_split": args.objects}
+    cfg = dataclasses.replace(cfg, mock=mock)
+    seeds = parse_seeds(args.seeds)
+    args.out.mkdir(parents=True, exist_ok=True)
+    todo = [s for s in seeds if not (args.out / f"seed_{s}.npz").exists()]
+    if len(todo) < len(seeds):
+        print(f"grasp-ranker: {len(seeds) - len(todo)} of {len(seeds)} seeds already in {args.out}", flush=True)
+    total = 0
+    bar = tqdm(todo, desc="collect", unit="scene", file=sys.stderr)
+    for seed in bar:
+        _, n = collect_seed(cfg, seed, args.out, RankerConfig())
+        total += n
+        bar.set_postfix(candidates=total)
+    return EXIT_OK
+
+
+def _train(args: argparse.Namespace) -> int:
+    import torch
+
+    from estimator.ranker import RankerConfig, train_ranker
+
+    if not 0 <= args.val_fraction < 1:
+        print(f"grasp-ranker: --val-fraction must be in [0, 1), got {args.val_fraction}", file=sys.stderr)
+        return EXIT_USAGE
+    if args.epochs < 1:
+        print(f"grasp-ranker: --epochs must be >= 1, got {args.epochs}", file=sys.stderr)
+        return EXIT_USAGE
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    features, held, group, seeds = load_collected(args.data)
+    config = RankerConfig()
+    if features.grid.shape[1:] != (4, *config.shape):
+        print(f"grasp-ranker: {args.data} holds grids of shape {features.grid.shape[1:]}, "
+              f"the ranker expects {(4, *config.shape)}", file=sys.stderr)
+        return EXIT_USAGE
+    rng = np.random.default_rng(args.seed)
+    val_seeds = sorted(rng.choice(seeds, size=int(round(args.val_fraction * len(seeds))), replace=False).tolist())
+    val_groups = np.unique(group[np.isin(group // 1000, val_seeds)])
+    print(f"grasp-ranker: {len(held)} candidates ({held.mean():.1%} hold) from {len(seeds)} seeds; "
+          f"{len(val_seeds)} seeds held out", flush=True)
+
+    def progress(row: dict) -> None:
+        print("epoch {epoch:3d}  train loss {train_loss:.4f}".format(**row)
+              + ("  val loss {val_loss:.4f}  val top-1 {val_top1:.3f}".format(**row) if "val_top1" in row else ""),
+              flush=True)
+
+    t0 = time.perf_counter()
+    result = train_ranker(features, held, group, config=config, val_groups=val_groups, epochs=args.epochs,
+                          batch=args.batch, lr=args.lr, seed=args.seed, progress=progress)
+    result.ranker.metadata.update({
+        "data": str(args.data), "seeds": [min(seeds), max(seeds), len(seeds)], "val_seeds": val_seeds,
+        "candidates": int(len(held)), "held_fraction": float(held.mean()), "epochs": args.epochs,
+        "lr": args.lr, "batch": args.batch, "seed": args.seed, "wall_s": round(time.perf_counter() - t0, 1),
+        "history": json.loads(json.dumps(result.history)),
+    })
+    result.ranker.save(args.out)
+    print(f"grasp-ranker: wrote {args.out}")
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return _collect(args) if args.command == "collect" else _train(args)
+    except (ConfigError, ValueError, FileNotFoundError) as exc:
+        print(f"grasp-ranker: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

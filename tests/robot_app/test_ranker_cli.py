@@ -1,0 +1,63 @@
+"""grasp-ranker: candidates labelled in the analytic mock, a ranker trained on them, the app ordering by it."""
+
+from __future__ import annotations
+
+import numpy as np
+import yaml
+
+from estimator.ranker import RankerConfig, load_ranker
+from robot_app.cli import main as clutter_main
+from robot_app.ranker_cli import main
+from robot_app.runlog import read_events
+from tests.robot_app.app_helpers import demo_data
+
+
+def _sampler_config(tmp_path, **selection) -> str:
+    data = demo_data()
+    data["estimator"] = {"type": "model_free"}
+    data["mock"]["scene"]["num_objects"] = 2
+    data["selection"] = selection or data["selection"]
+    data["run_root"] = str(tmp_path / "runs")
+    path = tmp_path / "app.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+def test_collect_train_and_run_with_the_ranker(tmp_path, capsys):
+    config, data = _sampler_config(tmp_path), tmp_path / "data"
+    assert main(["collect", "--config", config, "--seeds", "5-6", "--objects", "seen", "--out", str(data)]) == 0
+    files = sorted(p.name for p in data.iterdir())
+    assert files == ["seed_5.npz", "seed_6.npz"]
+    with np.load(data / "seed_5.npz") as f:
+        n = len(f["held"])
+        assert n > 0 and f["held"].dtype == bool
+        assert f["grid"].shape == (n, 4, *RankerConfig().shape) and f["scalars"].shape == (n, 3)
+        assert np.all(np.diff(f["cycle"]) >= 0)
+    capsys.readouterr()
+    assert main(["collect", "--config", config, "--seeds", "5-6", "--out", str(data)]) == 0
+    assert "2 of 2 seeds already in" in capsys.readouterr().out  # nothing is collected twice
+
+    out = tmp_path / "ranker.pt"
+    assert main(["train", "--data", str(data), "--out", str(out), "--epochs", "2", "--val-fraction", "0.5"]) == 0
+    text = capsys.readouterr().out
+    assert "epoch   2" in text and "val top-1" in text
+    ranker = load_ranker(out)
+    assert ranker.metadata["seeds"] == [5, 6, 2] and len(ranker.metadata["val_seeds"]) == 1
+    assert [row["epoch"] for row in ranker.metadata["history"]] == [1, 2]
+
+    ranked = _sampler_config(tmp_path, ranker=str(out))
+    assert clutter_main(["--config", ranked, "--seed", "5", "--run-dir", str(tmp_path / "run")]) in (0, 1)
+    events = [e for e in read_events(tmp_path / "run" / "events.jsonl") if e["kind"] == "candidates"]
+    assert events and all(e["ranked_by"] == "ranker" for e in events)
+
+
+def test_bad_ranker_commands_name_the_problem(tmp_path, capsys):
+    assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "r.pt")]) == 2
+    assert "no seed_<N>.npz files in" in capsys.readouterr().err
+    np.savez(tmp_path / "seed_1.npz", held=np.zeros(3, bool))
+    assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "r.pt")]) == 2
+    assert "seed_1.npz: missing array(s) grid, scalars, cycle" in capsys.readouterr().err
+    assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "r.pt"), "--val-fraction", "1"]) == 2
+    assert "--val-fraction must be in [0, 1)" in capsys.readouterr().err
+    assert main(["collect", "--config", _sampler_config(tmp_path), "--seeds", "9-3", "--out", str(tmp_path)]) == 2
+    assert "seeds '9-3' name no seed" in capsys.readouterr().err
