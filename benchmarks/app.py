@@ -1,13 +1,16 @@
 """Mock clutter-removal benchmark: declutter/grasp success over seeds, and cycle time by stage.
 
     python benchmarks/app.py [--config configs/app/mock_demo.yaml] [--seeds 0-9] [--checkpoint C.pt]
-        [--estimator model_free|learned|hybrid]
+        [--estimator model_free|learned|hybrid] [--ranker R.pt | --observed-friction-mu MU]
 
 Every run uses the config's mock world (noise and camera-mount error as configured) with the
 scene seed replaced; the estimator is the config's, or the one ``--estimator`` / ``--checkpoint``
 name (``--checkpoint`` alone runs that checkpoint ``learned``).  The section of RESULTS.md is
 ``app`` for the config's estimator, else ``app_model_free``, ``app_<checkpoint name>`` or
-``app_hybrid_<checkpoint name>``.  Stage times are
+``app_hybrid_<checkpoint name>``, followed by ``_<ranker name>`` or ``_observed_mu`` when
+``--ranker`` (order the candidates with that grasp ranker) or ``--observed-friction-mu`` (order
+them by observed contacts, without a ranker) changes the config's order, and by the seeds
+(``_30_49``) unless they are the default 0-9.  Stage times are
 per cycle, averaged over all cycles of all runs: capture (moves to both views + frames), estimate, select+plan, execute.
 
 ``--oracle-ranking`` is a diagnostic of the analytic mock: before planning, only the candidates the
@@ -69,9 +72,8 @@ def main() -> int:
                         help="estimator type instead of the config's")
     parser.add_argument("--ranker", type=Path, default=None,
                         help="order the candidates with this grasp ranker checkpoint instead of the config's order")
-    parser.add_argument("--no-ranker", action="store_true",
-                        help="order the candidates by observed contacts (selection.observed_friction_mu 0.5) "
-                             "instead of the config's ranker")
+    parser.add_argument("--observed-friction-mu", type=float, default=None,
+                        help="order the candidates by observed contacts at this friction instead of a ranker")
     parser.add_argument("--oracle-ranking", action="store_true",
                         help="diagnostic: plan only candidates the analytic mock would hold (module docstring)")
     parser.add_argument("--section", default=None,
@@ -89,12 +91,16 @@ def main() -> int:
                            "hybrid": f"app_hybrid_{checkpoint.stem}"}[kind]
     else:
         default_section = "app"
-    if args.ranker is not None or args.no_ranker:
-        ranker = None if args.no_ranker else args.ranker.resolve()
-        cfg = dataclasses.replace(cfg, selection=dataclasses.replace(
-            cfg.selection, ranker=ranker, observed_friction_mu=0.5 if ranker is None else None))
-        if ranker != load_app_config(args.config).selection.ranker:
-            default_section += "_no_ranker" if ranker is None else f"_{ranker.stem}"
+    if args.ranker is not None and args.observed_friction_mu is not None:
+        parser.error("--ranker and --observed-friction-mu both order the candidates; give one")
+    if args.ranker is not None or args.observed_friction_mu is not None:
+        ranker = None if args.ranker is None else args.ranker.resolve()
+        selection = dataclasses.replace(cfg.selection, ranker=ranker, observed_friction_mu=args.observed_friction_mu)
+        if selection != cfg.selection:
+            default_section += "_observed_mu" if ranker is None else f"_{ranker.stem}"
+        cfg = dataclasses.replace(cfg, selection=selection)
+    if args.seeds != parser.get_default("seeds"):
+        default_section += "_" + args.seeds.replace("-", "_").replace(",", "_")
     section = args.section or default_section
     if args.oracle_ranking:
         if parse_mock(cfg.mock).physics != "none":

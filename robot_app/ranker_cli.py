@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import tempfile
 import time
@@ -152,7 +151,7 @@ def _collect(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _train(args: argparse.Namespace) -> int:
+def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     import torch
 
     from estimator.ranker import RankerConfig, train_ranker
@@ -186,10 +185,11 @@ def _train(args: argparse.Namespace) -> int:
     result = train_ranker(features, held, group, config=config, val_groups=val_groups, epochs=args.epochs,
                           batch=args.batch, lr=args.lr, seed=args.seed, progress=progress)
     result.ranker.metadata.update({
-        "data": str(args.data), "seeds": [min(seeds), max(seeds), len(seeds)], "val_seeds": val_seeds,
+        "command": " ".join(["grasp-ranker", *argv]), "data": str(args.data),
+        "seeds": [min(seeds), max(seeds), len(seeds)], "val_seeds": val_seeds,
         "candidates": int(len(held)), "held_fraction": float(held.mean()), "epochs": args.epochs,
         "lr": args.lr, "batch": args.batch, "seed": args.seed, "wall_s": round(time.perf_counter() - t0, 1),
-        "history": json.loads(json.dumps(result.history)),
+        "history": result.history,
     })
     result.ranker.save(args.out)
     print(f"grasp-ranker: wrote {args.out}")
@@ -197,9 +197,10 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
     try:
-        return _collect(args) if args.command == "collect" else _train(args)
+        return _collect(args) if args.command == "collect" else _train(args, argv)
     except (ConfigError, ValueError, FileNotFoundError) as exc:
         print(f"grasp-ranker: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -24,7 +24,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 COMMANDS = ("clutter-removal", "hand-eye-calibrate", "list-cameras", "mock-view", "grasp-datagen", "grasp-eval",
-            "grasp-train", "grasp-predict", "python", "python3", "make", "pytest", "torchrun", ".ci/run", ".venv/bin/")
+            "grasp-train", "grasp-predict", "grasp-ranker", "python", "python3", "make", "pytest", "torchrun",
+            ".ci/run", ".venv/bin/")
 BARE = {"list-cameras", ".ci/run"}  # commands that take no argument (others alone are prose, e.g. `grasp-eval`)
 TIMEOUT_S = 900  # per command; about 2 min for all of them on an idle 2-core machine
 
@@ -104,6 +105,11 @@ SKIPPED: dict[str, str] = {
     "grasp-eval --dump DIR --data DIR": "usage summary (`grasp-eval --dump runs/dump ...` runs)",
     "grasp-train --config C --data DIR --out DIR": "usage summary",
     "grasp-predict --checkpoint C --data DIR --split S --out DUMP": "usage summary",
+    "grasp-ranker collect / train": "usage summary (tests/robot_app/test_ranker_cli.py runs both)",
+    "grasp-ranker collect --config configs/app/mock_demo.yaml --seeds 1000-1199 --objects seen --out data/ranker":
+        "about 55 min on 2 cores; tests/robot_app/test_ranker_cli.py collects two seeds",
+    "grasp-ranker train --data data/ranker --out runs/grasp_ranker.pt --threads 2":
+        "needs data/ranker and about 20 min; tests/robot_app/test_ranker_cli.py trains on two seeds",
 }
 
 

@@ -1,5 +1,6 @@
 # `make demo`: clear 5 objects from a simulated table with the cross-view network fine-tuned on
-# top-down views and the model-free sampler together (`--estimator model_free` runs the sampler alone).
+# top-down views and the model-free sampler together (`--estimator model_free` runs the sampler alone),
+# their candidates ordered by the learned grasp ranker.
 # The mock camera has RealSense-like depth noise and a camera mount that is 2 mm / 0.5 deg off
 # the configured one, as a real hand-eye calibration would be.
 robot_config: ../robot/cr5.yaml
@@ -18,7 +19,7 @@ mock:
   mount_error_deg: 0.5
   friction_mu: 0.5   # the simulated pads' true friction
 selection:
-  observed_friction_mu: 0.5   # what the app assumes of the pads when it ranks observed contacts
+  ranker: ../../checkpoints/grasp_ranker.pt   # tries the candidates most probable to hold first
 observation:
   ref_height_m: 0.6
 stop:

@@ -33,7 +33,9 @@ def test_oracle_ranking_plans_only_the_grasp_the_mock_holds(tmp_path, monkeypatc
     ball = make_transform(np.eye(3), [0.0, 0.0, 0.0405])
     Scene(seed=-1, layout="test", object_ids=np.array([106]), poses=ball[None]).save(tmp_path / "ball.json")
     cfg = app_config(tmp_path, scene_file=tmp_path / "ball.json")
-    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, observed_friction_mu=mu))
+    # the observed-contact order instead of the demo's ranker
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None,
+                                                                 observed_friction_mu=mu))
     worlds = []
     monkeypatch.setattr(robot_app.clutter, "select_candidates",
                         app.oracle_selection(robot_app.clutter.select_candidates, lambda: worlds[-1]))

@@ -155,7 +155,9 @@ def test_observed_contacts_put_a_lower_scored_grasp_on_the_ball_before_one_in_em
             return GraspSet.concatenate([dataclasses.replace(beside, score=np.array([0.9])), on_ball])
 
     cfg = app_config(tmp_path, scene_file=tmp_path / "ball.json")
-    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, observed_friction_mu=mu))
+    # the observed-contact order instead of the demo's ranker
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None,
+                                                                 observed_friction_mu=mu))
     summary, _, events = run(cfg, tmp_path, BesideFirst(width_m=0.09))
     assert summary.successes == 1
     chosen = [e["index"] for e in events if e["kind"] == "chosen"]
@@ -189,7 +191,7 @@ def test_a_ranker_orders_the_candidates_and_on_candidates_sees_them(tmp_path):
             return GraspSet.concatenate([dataclasses.replace(beside, score=np.array([0.9])), on_ball])
 
     cfg = app_config(tmp_path, scene_file=tmp_path / "ball.json")
-    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, observed_friction_mu=None))
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None))
     ranker, views = _PreferBall(), []
     with open_session(cfg, run_dir=tmp_path / "run", estimator=BesideFirst(width_m=0.09), ranker=ranker,
                       on_candidates=views.append) as session:

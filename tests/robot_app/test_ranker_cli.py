@@ -43,6 +43,7 @@ def test_collect_train_and_run_with_the_ranker(tmp_path, capsys):
     assert "epoch   2" in text and "val top-1" in text
     ranker = load_ranker(out)
     assert ranker.metadata["seeds"] == [5, 6, 2] and len(ranker.metadata["val_seeds"]) == 1
+    assert ranker.metadata["command"] == f"grasp-ranker train --data {data} --out {out} --epochs 2 --val-fraction 0.5"
     assert [row["epoch"] for row in ranker.metadata["history"]] == [1, 2]
 
     ranked = _sampler_config(tmp_path, ranker=str(out))
