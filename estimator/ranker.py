@@ -179,10 +179,11 @@ class GraspRanker:
 
     @classmethod
     def create(cls, config: RankerConfig | None = None, seed: int = 0) -> GraspRanker:
-        """A ranker with random weights (seeded)."""
+        """A ranker with random weights (seeded; torch's global generator is left as it was)."""
         config = config or RankerConfig()
-        torch.manual_seed(seed)
-        return cls(RankerNet(config), config)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            return cls(RankerNet(config), config)
 
     @torch.no_grad()
     def probability_of(self, features: RankerFeatures, batch: int = 512) -> NDArray[np.float64]:

@@ -41,39 +41,46 @@ EXIT_OK, EXIT_USAGE = 0, 2
 FILE_KEYS = ("grid", "scalars", "held", "cycle")
 
 
-def collect_seed(cfg: AppConfig, seed: int, out: Path, ranker_config) -> tuple[int, int]:
-    """Run one mock scene; write ``out/seed_<seed>.npz`` (grid float16, scalars, held, cycle) atomically.
-    Returns (cycles labelled, candidates labelled)."""
-    from estimator.ranker import RankerFeatures, candidate_features
+class _Labeller:
+    """``on_candidates`` of one session: each cycle's filtered candidates, featurised and labelled."""
 
-    feats, held, cycle = [], [], []
-    session_box: list = []
+    def __init__(self, ranker_config) -> None:
+        self.ranker_config = ranker_config
+        self.session = None  # set once the session is open
+        self.features, self.held, self.cycle = [], [], []
 
-    def label(view: CandidateView) -> None:
+    def __call__(self, view: CandidateView) -> None:
+        from estimator.ranker import candidate_features
+
         if not view.ranked:
             return
-        session = session_box[0]
-        world, gripper = session.devices.mock_world, session.model.gripper
+        world, gripper = self.session.devices.mock_world, self.session.model.gripper
         idx = np.array([i for i, _ in view.ranked])
         T_table_base = invert(world.T_base_table)
-        ok, _ = world.analytic_grasps(np.array([T_table_base @ T for _, T in view.ranked]),
-                                      np.array([gripper.opening_for(view.grasps_ref.width[i]) for i in idx]))
+        held, _ = world.analytic_grasps(np.array([T_table_base @ T for _, T in view.ranked]),
+                                        np.array([gripper.opening_for(view.grasps_ref.width[i]) for i in idx]))
         surface = ObservedSurface.from_views(views_in_ref(*view.clouds), around=view.grasps_ref)
-        feats.append(candidate_features(surface, view.grasps_ref, ranker_config)[idx])
-        held.append(ok)
-        cycle.append(np.full(len(idx), view.cycle))
+        self.features.append(candidate_features(surface, view.grasps_ref, self.ranker_config)[idx])
+        self.held.append(held)
+        self.cycle.append(np.full(len(idx), view.cycle))
 
-    with tempfile.TemporaryDirectory(prefix="grasp-ranker-") as tmp:
-        session = open_session(cfg, run_dir=Path(tmp) / "run", seed=seed, report=False, on_candidates=label)
-        session_box.append(session)
-        with session:
-            session.run()
-    f = RankerFeatures.concatenate(feats, ranker_config)
+
+def collect_seed(cfg: AppConfig, seed: int, out: Path, ranker_config) -> int:
+    """Run one mock scene; write ``out/seed_<seed>.npz`` (grid float16, scalars, held, cycle) atomically.
+    Returns the number of candidates labelled."""
+    from estimator.ranker import RankerFeatures
+
+    label = _Labeller(ranker_config)
+    with (tempfile.TemporaryDirectory(prefix="grasp-ranker-") as tmp,
+          open_session(cfg, run_dir=Path(tmp) / "run", seed=seed, report=False, on_candidates=label) as session):
+        label.session = session
+        session.run()
+    f = RankerFeatures.concatenate(label.features, ranker_config)
     arrays = {"grid": f.grid.astype(np.float16), "scalars": f.scalars,
-              "held": np.concatenate(held) if held else np.zeros(0, bool),
-              "cycle": np.concatenate(cycle) if cycle else np.zeros(0, np.int64)}
+              "held": np.concatenate(label.held) if label.held else np.zeros(0, bool),
+              "cycle": np.concatenate(label.cycle) if label.cycle else np.zeros(0, np.int64)}
     atomic_write(out / f"seed_{seed}.npz", lambda fh: np.savez_compressed(fh, **arrays))
-    return len(feats), len(f)
+    return len(f)
 
 
 def load_collected(folder: Path):
@@ -145,7 +152,7 @@ def _collect(args: argparse.Namespace) -> int:
     total = 0
     bar = tqdm(todo, desc="collect", unit="scene", file=sys.stderr)
     for seed in bar:
-        _, n = collect_seed(cfg, seed, args.out, RankerConfig())
+        n = collect_seed(cfg, seed, args.out, RankerConfig())
         total += n
         bar.set_postfix(candidates=total)
     return EXIT_OK
