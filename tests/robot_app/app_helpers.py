@@ -27,6 +27,8 @@ def demo_data() -> dict:
     data["robot_config"] = str(ROBOT)
     if data["estimator"].get("checkpoint"):
         data["estimator"]["checkpoint"] = str((DEMO.parent / data["estimator"]["checkpoint"]).resolve())
+    if data["selection"].get("ranker"):
+        data["selection"]["ranker"] = str((DEMO.parent / data["selection"]["ranker"]).resolve())
     return data
 
 

@@ -96,8 +96,7 @@ def test_a_scene_that_cannot_hold_num_objects_says_so(caplog):
 
 
 def test_a_ranker_that_is_missing_or_set_beside_the_observed_friction_fails_at_load(tmp_path):
-    selection = demo_data()["selection"]
-    both = _demo(tmp_path, selection={**selection, "ranker": "ranker.pt"})
+    both = _demo(tmp_path, selection={"ranker": "ranker.pt", "observed_friction_mu": 0.5})
     with pytest.raises(ConfigError, match=r"selection\.ranker.*observed_friction_mu both order the candidates"):
         load_app_config(both)
     missing = _demo(tmp_path, selection={"ranker": "ranker.pt"})
