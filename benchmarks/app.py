@@ -132,7 +132,8 @@ def main() -> int:
     per_cycle = {k: v / cycles for k, v in stages.items()}
     mock = parse_mock(cfg.mock)
     lines = [
-        f"- estimator: `{cfg.estimator.type}`{'' if checkpoint is None else f' ({repo_path(checkpoint)})'}; "
+        f"- estimator: `{cfg.estimator.type}`"
+        f"{'' if cfg.estimator.checkpoint is None else f' ({repo_path(cfg.estimator.checkpoint)})'}; "
         f"mock: depth noise {'on' if mock.depth_noise else 'off'}, "
         f"camera-mount error {mock.mount_error_m * 1e3:.1f} mm / {mock.mount_error_deg} deg, "
         f"friction mu {mock.friction_mu}, scene {mock.scene.layout} x {mock.scene.num_objects} "
