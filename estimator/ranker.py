@@ -34,7 +34,7 @@ from torch import nn
 from estimator.config import ConfigError, check, from_dict, to_dict
 from estimator.grasp import GraspSet
 from estimator.io import atomic_write
-from estimator.model.checkpoint import CheckpointError, check_finite, check_state_dict
+from estimator.model.checkpoint import CheckpointError, check_finite, load_weights, read_payload
 from estimator.observed import ObservedSurface, observed_contact_mu
 
 __all__ = ["RANKER_FORMAT", "GraspRanker", "RankerConfig", "RankerFeatures", "RankerNet", "RankerTrainResult",
@@ -216,25 +216,14 @@ def load_ranker(path: str | Path) -> GraspRanker:
         FileNotFoundError: no file at ``path``.
         CheckpointError: an unreadable or foreign file, a bad config, or weights that do not fit.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no ranker checkpoint at {path}")
+    payload = read_payload(path, RANKER_FORMAT)
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for corrupt or foreign files
-        raise CheckpointError(f"{path}: cannot read as a torch checkpoint ({type(exc).__name__})") from exc
-    if not isinstance(payload, dict) or payload.get("format") != RANKER_FORMAT:
-        raise CheckpointError(f"{path}: not a {RANKER_FORMAT} checkpoint")
-    try:
-        config = from_dict(RankerConfig, payload["config"], source=str(path), prefix="config")
-    except (ConfigError, KeyError) as exc:
-        raise CheckpointError(f"{path}: bad ranker config: {exc}") from exc
+        config = from_dict(RankerConfig, payload.get("config"), source=f"{path} [config]")
+    except ConfigError as exc:
+        raise CheckpointError(str(exc)) from exc
     net = RankerNet(config)
-    state = payload.get("state_dict", {})
-    check_state_dict(net, state, str(path))
-    check_finite(state, str(path))
-    net.load_state_dict(state)
-    return GraspRanker(net, config, payload.get("metadata", {}))
+    load_weights(net, payload, str(path))
+    return GraspRanker(net, config, payload.get("metadata") or {})
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from estimator.model.config import EstimatorConfig
 from estimator.model.network import CrossViewGraspNet
 
 __all__ = ["CHECKPOINT_FORMAT", "Checkpoint", "CheckpointError", "check_finite", "check_state_dict",
-           "load_checkpoint", "save_checkpoint"]
+           "load_checkpoint", "load_weights", "read_payload", "save_checkpoint"]
 
 CHECKPOINT_FORMAT = "crossgrasp-estimator-1"
 _PLAIN = (str, int, float, bool, type(None))
@@ -105,14 +105,12 @@ def check_state_dict(model: torch.nn.Module, state_dict: Mapping[str, torch.Tens
         raise CheckpointError(f"{source}: weights do not fit the network: " + "; ".join(problems))
 
 
-def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Checkpoint:
-    """Load a checkpoint written by :func:`save_checkpoint` and rebuild its network.
+def read_payload(path: str | Path, fmt: str, hint: str = "") -> dict[str, Any]:
+    """The dict stored at ``path`` (``torch.load(weights_only=True)``) whose ``"format"`` is ``fmt``.
 
     Raises:
         FileNotFoundError: no file at ``path``.
-        CheckpointError: an empty, truncated or foreign file, a bad config, weights that do not
-            fit the network (every missing / unexpected / mis-shaped key is listed) or that hold
-            NaN or inf.
+        CheckpointError: an empty, truncated or foreign file (``hint`` is appended for the latter).
     """
     path = Path(path)
     if not path.is_file():
@@ -123,19 +121,37 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Che
         first_line = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise CheckpointError(f"{path}: cannot read as a torch checkpoint ({type(exc).__name__}: {first_line})") \
             from exc
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+    if not isinstance(payload, dict) or payload.get("format") != fmt:
         keys = sorted(payload) if isinstance(payload, dict) else type(payload).__name__
-        raise CheckpointError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint (found {keys}); "
-                              "GSNet .tar files go through estimator.model.gsnet_import")
+        raise CheckpointError(f"{path}: not a {fmt} checkpoint (found {keys}){hint}")
+    return payload
+
+
+def load_weights(model: torch.nn.Module, payload: Mapping[str, Any], source: str) -> None:
+    """Load ``payload["state_dict"]`` into ``model`` after :func:`check_state_dict` and :func:`check_finite`."""
+    state_dict = payload.get("state_dict")
+    if not isinstance(state_dict, dict):
+        raise CheckpointError(f"{source}: has no state_dict")
+    check_state_dict(model, state_dict, source)
+    check_finite(state_dict, source)
+    model.load_state_dict(state_dict)
+
+
+def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Checkpoint:
+    """Load a checkpoint written by :func:`save_checkpoint` and rebuild its network.
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        CheckpointError: an empty, truncated or foreign file, a bad config, weights that do not
+            fit the network (every missing / unexpected / mis-shaped key is listed) or that hold
+            NaN or inf.
+    """
+    path = Path(path)
+    payload = read_payload(path, CHECKPOINT_FORMAT, "; GSNet .tar files go through estimator.model.gsnet_import")
     try:
         config = from_dict(EstimatorConfig, payload.get("config"), source=f"{path} [config]")
     except ConfigError as exc:
         raise CheckpointError(str(exc)) from exc
     model = CrossViewGraspNet(config.model)
-    state_dict = payload.get("state_dict")
-    if not isinstance(state_dict, dict):
-        raise CheckpointError(f"{path}: has no state_dict")
-    check_state_dict(model, state_dict, str(path))
-    check_finite(state_dict, str(path))
-    model.load_state_dict(state_dict)
+    load_weights(model, payload, str(path))
     return Checkpoint(model=model.to(device).eval(), config=config, metadata=dict(payload.get("metadata") or {}))

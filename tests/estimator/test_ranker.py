@@ -115,7 +115,7 @@ def test_a_ranker_learns_which_candidates_hold_and_round_trips(tmp_path):
 
 
 def test_bad_ranker_files_are_refused(tmp_path):
-    with pytest.raises(FileNotFoundError, match="no ranker checkpoint"):
+    with pytest.raises(FileNotFoundError, match="no checkpoint at"):
         load_ranker(tmp_path / "missing.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError, match="cannot read"):

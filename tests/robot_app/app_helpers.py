@@ -45,6 +45,14 @@ def robot_with_cell(tmp_path: Path, **cell_changes) -> Path:
     return path
 
 
+def ball_scene(path: Path) -> Path:
+    """A scene file with one 8 cm ball at the table centre: the top camera sees its sides down to the
+    equator, where the fingertips of a 9 cm top-down grasp close on opposing observed normals."""
+    pose = make_transform(np.eye(3), [0.0, 0.0, 0.0405])
+    Scene(seed=-1, layout="test", object_ids=np.array([106]), poses=pose[None]).save(path)
+    return path
+
+
 def cube_scene(path: Path, xy_m: tuple[float, float] = (0.0, 0.0)) -> Path:
     """A scene file with one 5 cm cube standing at ``xy_m`` (table frame), axis-aligned."""
     pose = make_transform(np.eye(3), [xy_m[0], xy_m[1], CUBE_HALF_M + 0.0005])
@@ -90,3 +98,12 @@ class TopObjectEstimator:
         R = viewpoint_to_rotation([[0.0, 0.0, 1.0]], [0.0])
         grasp = GraspSet.create(score=[0.5], width=self.width_m, rotation=R, translation=centre[None], depth=0.02)
         return grasp if self.extra is None else GraspSet.concatenate([self.extra, grasp])
+
+
+class EmptySpaceFirst(TopObjectEstimator):
+    """The scripted top grasp, after a higher-scored copy 10 cm beside it (in empty space)."""
+
+    def predict(self, ref, aux=None, T_ref_aux=None):
+        on_object = super().predict(ref, aux, T_ref_aux)
+        beside = on_object.transformed(make_transform(np.eye(3), [0.1, 0.0, 0.0]))
+        return GraspSet.concatenate([dataclasses.replace(beside, score=np.array([0.9])), on_object])

@@ -5,34 +5,19 @@ from __future__ import annotations
 import dataclasses
 import importlib
 
-import numpy as np
 import pytest
 
 import robot_app.clutter
-from estimator.geometry import make_transform
-from estimator.grasp import GraspSet
 from robot_app.runlog import read_events
 from robot_app.session import open_session
-from sim.scenes import Scene
-from tests.robot_app.app_helpers import REPO, TopObjectEstimator, app_config
-
-
-class EmptySpaceFirst(TopObjectEstimator):
-    """The scripted top grasp, after a higher-scored copy 10 cm beside it (in empty space)."""
-
-    def predict(self, ref, aux=None, T_ref_aux=None):
-        on_object = super().predict(ref, aux, T_ref_aux)
-        beside = on_object.transformed(make_transform(np.eye(3), [0.1, 0.0, 0.0]))
-        return GraspSet.concatenate([dataclasses.replace(beside, score=np.array([0.9])), on_object])
+from tests.robot_app.app_helpers import REPO, EmptySpaceFirst, app_config, ball_scene
 
 
 @pytest.mark.parametrize("mu", [None, 0.5])  # with and without the observed-contact preference
 def test_oracle_ranking_plans_only_the_grasp_the_mock_holds(tmp_path, monkeypatch, mu):
     monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
     app = importlib.import_module("app")
-    ball = make_transform(np.eye(3), [0.0, 0.0, 0.0405])
-    Scene(seed=-1, layout="test", object_ids=np.array([106]), poses=ball[None]).save(tmp_path / "ball.json")
-    cfg = app_config(tmp_path, scene_file=tmp_path / "ball.json")
+    cfg = app_config(tmp_path, scene_file=ball_scene(tmp_path / "ball.json"))
     # the observed-contact order instead of the demo's ranker
     cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None,
                                                                  observed_friction_mu=mu))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from estimator.geometry import make_transform, viewpoint_to_rotation
+from estimator.geometry import viewpoint_to_rotation
 from estimator.grasp import GraspSet
 from robot_app.app_config import ObservationConfig
 from robot_app.cli import main as cli_main
@@ -18,11 +18,12 @@ from robot_app.clutter import State
 from robot_app.kinematics import RobotModel
 from robot_app.runlog import read_events
 from robot_app.session import open_session
-from sim.scenes import Scene
 from tests.robot_app.app_helpers import (
     REPO,
+    EmptySpaceFirst,
     TopObjectEstimator,
     app_config,
+    ball_scene,
     cube_scene,
     demo_data,
     robot_with_cell,
@@ -143,22 +144,11 @@ def test_grasp_in_empty_space_slips_and_two_failures_end_the_run(tmp_path):
 
 @pytest.mark.parametrize("mu", [None, 0.5])
 def test_observed_contacts_put_a_lower_scored_grasp_on_the_ball_before_one_in_empty_space(tmp_path, mu):
-    # An 8 cm ball: the top camera sees its sides down to the equator, where the fingertips of the
-    # scripted top-down grasp (9 cm open) close on opposing observed normals.
-    pose = make_transform(np.eye(3), [0.0, 0.0, 0.0405])
-    Scene(seed=-1, layout="test", object_ids=np.array([106]), poses=pose[None]).save(tmp_path / "ball.json")
-
-    class BesideFirst(TopObjectEstimator):
-        def predict(self, ref, aux=None, T_ref_aux=None):
-            on_ball = super().predict(ref, aux, T_ref_aux)
-            beside = on_ball.transformed(np.array([[1, 0, 0, 0.1], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]))
-            return GraspSet.concatenate([dataclasses.replace(beside, score=np.array([0.9])), on_ball])
-
-    cfg = app_config(tmp_path, scene_file=tmp_path / "ball.json")
+    cfg = app_config(tmp_path, scene_file=ball_scene(tmp_path / "ball.json"))
     # the observed-contact order instead of the demo's ranker
     cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None,
                                                                  observed_friction_mu=mu))
-    summary, _, events = run(cfg, tmp_path, BesideFirst(width_m=0.09))
+    summary, _, events = run(cfg, tmp_path, EmptySpaceFirst(width_m=0.09))
     assert summary.successes == 1
     chosen = [e["index"] for e in events if e["kind"] == "chosen"]
     preferred = [e.get("observed_preferred") for e in events if e["kind"] == "candidates"]
@@ -181,19 +171,10 @@ class _PreferBall:
 
 
 def test_a_ranker_orders_the_candidates_and_on_candidates_sees_them(tmp_path):
-    pose = make_transform(np.eye(3), [0.0, 0.0, 0.0405])
-    Scene(seed=-1, layout="test", object_ids=np.array([106]), poses=pose[None]).save(tmp_path / "ball.json")
-
-    class BesideFirst(TopObjectEstimator):
-        def predict(self, ref, aux=None, T_ref_aux=None):
-            on_ball = super().predict(ref, aux, T_ref_aux)
-            beside = on_ball.transformed(np.array([[1, 0, 0, 0.1], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]))
-            return GraspSet.concatenate([dataclasses.replace(beside, score=np.array([0.9])), on_ball])
-
-    cfg = app_config(tmp_path, scene_file=tmp_path / "ball.json")
+    cfg = app_config(tmp_path, scene_file=ball_scene(tmp_path / "ball.json"))
     cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None))
     ranker, views = _PreferBall(), []
-    with open_session(cfg, run_dir=tmp_path / "run", estimator=BesideFirst(width_m=0.09), ranker=ranker,
+    with open_session(cfg, run_dir=tmp_path / "run", estimator=EmptySpaceFirst(width_m=0.09), ranker=ranker,
                       on_candidates=views.append) as session:
         summary = session.run()
     events = read_events(tmp_path / "run" / "events.jsonl")

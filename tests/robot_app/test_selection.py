@@ -29,13 +29,19 @@ def test_a_request_a_little_wider_than_the_gripper_opens_it_fully_and_a_much_wid
     assert [i for i, _ in select_candidates(grasps, g, strict, model.cell)[0]] == [0]
 
 
-def test_preferred_candidates_go_first_each_group_in_score_order():
+def _four_top_down_grasps():
+    """(demo config, robot model, 4 top-down grasps 3 cm above the table centre scored 0.9, 0.2, 0.7, 0.4)."""
     cfg = load_app_config(DEMO)
     model = RobotModel.from_config(cfg.robot_config)
     centre = np.asarray(model.cell.table_origin_base_m) + [0.0, 0.0, 0.03]
     down = viewpoint_to_rotation(np.array([[0.0, 0.0, -1.0]] * 4), np.zeros(4))
     grasps = GraspSet.create(score=[0.9, 0.2, 0.7, 0.4], width=0.05, rotation=down, translation=[centre] * 4,
                              depth=0.02)
+    return cfg, model, grasps
+
+
+def test_preferred_candidates_go_first_each_group_in_score_order():
+    cfg, model, grasps = _four_top_down_grasps()
     order = [i for i, _ in select_candidates(grasps, model.gripper, cfg, model.cell)[0]]
     assert order == [0, 2, 3, 1]
     preferred = np.array([False, True, False, True])
@@ -44,12 +50,7 @@ def test_preferred_candidates_go_first_each_group_in_score_order():
 
 
 def test_a_ranker_key_replaces_the_score_order_and_min_score_still_applies_to_the_score():
-    cfg = load_app_config(DEMO)
-    model = RobotModel.from_config(cfg.robot_config)
-    centre = np.asarray(model.cell.table_origin_base_m) + [0.0, 0.0, 0.03]
-    down = viewpoint_to_rotation(np.array([[0.0, 0.0, -1.0]] * 4), np.zeros(4))
-    grasps = GraspSet.create(score=[0.9, 0.2, 0.7, 0.4], width=0.05, rotation=down, translation=[centre] * 4,
-                             depth=0.02)
+    cfg, model, grasps = _four_top_down_grasps()
     key = np.array([0.1, 0.8, 0.3, 0.6])
     assert [i for i, _ in select_candidates(grasps, model.gripper, cfg, model.cell, key=key)[0]] == [1, 3, 2, 0]
     picky = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_score=0.3))
