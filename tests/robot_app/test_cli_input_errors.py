@@ -12,14 +12,11 @@ from estimator.model.checkpoint import save_checkpoint
 from estimator.model.config import load_estimator_config
 from estimator.model.network import CrossViewGraspNet
 from robot_app.cli import main
-
-REPO = Path(__file__).resolve().parents[2]
-DEMO = REPO / "configs" / "app" / "mock_demo.yaml"
+from tests.robot_app.app_helpers import DEMO, REPO, demo_data
 
 
 def _learned(tmp_path: Path, checkpoint: Path) -> Path:
-    data = yaml.safe_load(DEMO.read_text())
-    data["robot_config"] = str(REPO / "configs" / "robot" / "cr5.yaml")
+    data = demo_data()
     data["estimator"] = {"type": "learned", "checkpoint": str(checkpoint)}
     path = tmp_path / "learned.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -67,3 +64,17 @@ def test_a_damaged_checkpoint_is_a_config_error_naming_it(tmp_path, capsys, good
     assert err.startswith(f"clutter-removal: config error: {path}") and err.count("\n") == 1, err
     assert "NaN or inf" in err if damage == "nan" else "cannot read as a torch checkpoint" in err
     assert not (run_dir / "frames").exists() or not any((run_dir / "frames").iterdir())  # nothing captured
+
+
+def test_a_damaged_ranker_is_a_config_error_naming_it(tmp_path, capsys):
+    path = tmp_path / "ranker.pt"
+    path.write_bytes(bytes(range(256)) * 64)
+    data = demo_data()
+    data["estimator"] = {"type": "model_free"}
+    data["selection"] = {"ranker": str(path)}
+    config = tmp_path / "ranked.yaml"
+    config.write_text(yaml.safe_dump(data))
+    assert main(["--config", str(config), "--run-dir", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"clutter-removal: config error: {path}: cannot read as a torch checkpoint"), err
+    assert err.count("\n") == 1

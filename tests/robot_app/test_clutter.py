@@ -120,7 +120,8 @@ def test_unreachable_best_grasp_falls_through_to_the_next_candidate(tmp_path):
     far = GraspSet.create(score=[0.9], width=0.05, rotation=viewpoint_to_rotation([[0.0, 0.0, 1.0]], [0.0]),
                           translation=[[0.0, -0.6, 0.57]], depth=0.02)
     cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"))
-    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, workspace_margin_m=1.0))
+    # score order (no ranker), so the unreachable grasp is planned first
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, workspace_margin_m=1.0, ranker=None))
     summary, _, events = run(cfg, tmp_path, TopObjectEstimator(extra=far))
     rejected = [e for e in events if e["kind"] == "candidate_rejected"]
     chosen = [e for e in events if e["kind"] == "chosen"]
