@@ -29,15 +29,12 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 # Run as a script: its own folder gives _results, the repository root gives the packages.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from _results import repo_path, write_section  # noqa: E402
 
 import robot_app.clutter  # noqa: E402
-from estimator.geometry import invert  # noqa: E402
 from robot_app.app_config import ESTIMATOR_TYPES, load_app_config  # noqa: E402
 from robot_app.backends.registry import parse_mock  # noqa: E402
 from robot_app.clutter_bench import parse_seeds  # noqa: E402
@@ -52,12 +49,7 @@ def oracle_selection(select, world_of):
     """
     def oracle_select(grasps_base, gripper, cfg, cell, *args, **kwargs):
         ranked, rejected = select(grasps_base, gripper, cfg, cell, *args, **kwargs)
-        world = world_of()
-        T_table_base = invert(world.T_base_table)
-        if not ranked:
-            return ranked, rejected
-        held, _ = world.analytic_grasps(np.array([T_table_base @ T for _, T in ranked]),
-                                        np.array([gripper.opening_for(grasps_base.width[i]) for i, _ in ranked]))
+        held = world_of().candidates_held(ranked, grasps_base.width)
         return [c for c, ok in zip(ranked, held) if ok], rejected
     return oracle_select
 

@@ -82,13 +82,14 @@ class CandidateView:
     Attributes:
         cycle: the cycle number.
         grasps_ref: the estimator's grasps, reference camera frame.
-        clouds: (ref cloud, aux cloud or None, T_ref_aux or None) as the estimator got them.
+        surface: the observed surface of both views around them, reference camera frame (what the
+            ranker judges them by).
         ranked: [(index into grasps_ref, T_base_grasp at the fingertips)] in the order they are tried.
     """
 
     cycle: int
     grasps_ref: GraspSet
-    clouds: tuple[NDArray, NDArray | None, NDArray | None]
+    surface: ObservedSurface
     ranked: list[tuple[int, NDArray[np.float64]]]
 
 
@@ -355,16 +356,15 @@ class ClutterRemoval:
                 aux, q_aux_meas, T_base_aux = self._capture("aux")
         return _Views(ref, aux, T_base_ref, T_base_aux, q_ref_meas, q_aux_meas)
 
-    def _candidate_order(self, grasps_ref: GraspSet, ref_cloud: NDArray, aux_cloud: NDArray | None,
-                         T_ref_aux: NDArray | None) -> tuple[NDArray[np.bool_] | None, NDArray | None]:
+    def _candidate_order(self, grasps_ref: GraspSet, surface: ObservedSurface | None,
+                         ) -> tuple[NDArray[np.bool_] | None, NDArray | None]:
         """(preferred, key) for ``select_candidates`` from the observed surface of both views
-        (reference camera frame): the ranker's probability as the key when there is one; else the
-        candidates whose observed contacts need at most ``selection.observed_friction_mu``
-        preferred; else neither (the estimator's order)."""
+        (reference camera frame; None when nothing needs it): the ranker's probability as the key
+        when there is one; else the candidates whose observed contacts need at most
+        ``selection.observed_friction_mu`` preferred; else neither (the estimator's order)."""
         mu_max = self.cfg.selection.observed_friction_mu
         if self.ranker is None and mu_max is None:
             return None, None
-        surface = ObservedSurface.from_views(views_in_ref(ref_cloud, aux_cloud, T_ref_aux), around=grasps_ref)
         if self.ranker is not None:
             return None, self.ranker.probability(surface, grasps_ref)
         mu = observed_contact_mu(surface, grasps_ref)
@@ -378,7 +378,10 @@ class ClutterRemoval:
         grasps_base = grasps_ref.transformed(views.T_base_ref)
         with self._enter(State.SELECT):
             failed = np.array(self._n.failed_grasps).reshape(-1, 3)
-            preferred, key = self._candidate_order(grasps_ref, *clouds)
+            surface = None
+            if self.ranker is not None or self.cfg.selection.observed_friction_mu is not None or self.on_candidates:
+                surface = ObservedSurface.from_views(views_in_ref(*clouds), around=grasps_ref)
+            preferred, key = self._candidate_order(grasps_ref, surface)
             ranked, rejected = select_candidates(grasps_base, self.model.gripper, self.cfg, self.model.cell, failed,
                                                  preferred, key)
             scene = None
@@ -390,7 +393,7 @@ class ClutterRemoval:
                        **({} if key is None else {"ranked_by": "ranker",
                                                   "best_probability": float(np.max(key, initial=0.0))}))
         if self.on_candidates is not None:
-            self.on_candidates(CandidateView(self._n.cycles, grasps_ref, clouds, ranked))
+            self.on_candidates(CandidateView(self._n.cycles, grasps_ref, surface, ranked))
         with self._enter(State.PLAN):
             q_start = self.robot.joint_positions()
             for rank, (index, T_base_grasp) in enumerate(ranked[: self.cfg.selection.max_candidates]):

@@ -28,9 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from estimator.config import ConfigError
-from estimator.geometry import invert
 from estimator.io import atomic_write
-from estimator.observed import ObservedSurface, views_in_ref
 from robot_app.app_config import AppConfig, load_app_config
 from robot_app.backends.registry import parse_mock
 from robot_app.clutter import CandidateView
@@ -54,14 +52,9 @@ class _Labeller:
 
         if not view.ranked:
             return
-        world, gripper = self.session.devices.mock_world, self.session.model.gripper
         idx = np.array([i for i, _ in view.ranked])
-        T_table_base = invert(world.T_base_table)
-        held, _ = world.analytic_grasps(np.array([T_table_base @ T for _, T in view.ranked]),
-                                        np.array([gripper.opening_for(view.grasps_ref.width[i]) for i in idx]))
-        surface = ObservedSurface.from_views(views_in_ref(*view.clouds), around=view.grasps_ref)
-        self.features.append(candidate_features(surface, view.grasps_ref, self.ranker_config)[idx])
-        self.held.append(held)
+        self.held.append(self.session.devices.mock_world.candidates_held(view.ranked, view.grasps_ref.width))
+        self.features.append(candidate_features(view.surface, view.grasps_ref[idx], self.ranker_config))
         self.cycle.append(np.full(len(idx), view.cycle))
 
 

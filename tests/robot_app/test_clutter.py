@@ -163,9 +163,10 @@ class _PreferBall:
     """A scripted ranker: the grasp whose centre is nearer the observed points holds."""
 
     def __init__(self):
-        self.given = []
+        self.given, self.surfaces = [], []
 
     def probability(self, surface, grasps):
+        self.surfaces.append(surface)
         d = np.min(np.linalg.norm(grasps.translation[:, None] - surface.points[None], axis=2), axis=1)
         self.given.append(np.exp(-d / 0.01))
         return self.given[-1]
@@ -187,7 +188,7 @@ def test_a_ranker_orders_the_candidates_and_on_candidates_sees_them(tmp_path):
     assert ranker.given[0][1] > ranker.given[0][0]
     assert len(ranker.given) == len(views) == 1  # the second cycle finds the table clear
     assert [i for i, _ in views[0].ranked] == [1, 0] and len(views[0].grasps_ref) == 2
-    assert views[0].clouds[1] is not None  # both views reach the ranker's surface
+    assert views[0].surface is ranker.surfaces[0] and len(views[0].surface.points) > 0  # computed once
 
 
 @pytest.mark.parametrize("kind", ["alarm", "estop", "collision", "disconnect"])

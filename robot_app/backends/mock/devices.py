@@ -189,6 +189,17 @@ class MockWorld:
                  & (result.mu > 0) & (result.mu <= self.config.friction_mu + 1e-9))
         return holds, result
 
+    def candidates_held(self, ranked: list[tuple[int, NDArray[np.float64]]],
+                        width_m: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """(K,) :meth:`analytic_grasps` of selection's ranked candidates [(index, T_base_grasp at the
+        fingertips)], each opened as the gripper opens for ``width_m[index]``."""
+        if not ranked:
+            return np.zeros(0, dtype=bool)
+        T_table_base = invert(self.T_base_table)
+        holds, _ = self.analytic_grasps(np.array([T_table_base @ T for _, T in ranked]),
+                                        np.array([self.model.gripper.opening_for(width_m[i]) for i, _ in ranked]))
+        return holds
+
     def carry_held(self) -> None:
         if self.held is not None:
             self.world.move_object(self.held, self.T_table_tcp() @ self.T_tcp_held)
