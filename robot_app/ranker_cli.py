@@ -159,8 +159,13 @@ def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     if not 0 <= args.val_fraction < 1:
         print(f"grasp-ranker: --val-fraction must be in [0, 1), got {args.val_fraction}", file=sys.stderr)
         return EXIT_USAGE
-    if args.epochs < 1:
-        print(f"grasp-ranker: --epochs must be >= 1, got {args.epochs}", file=sys.stderr)
+    for flag, value, least in (("--epochs", args.epochs, 1), ("--batch", args.batch, 2),
+                               ("--threads", 1 if args.threads is None else args.threads, 1)):
+        if value < least:  # a batch of one cannot pass batch norm
+            print(f"grasp-ranker: {flag} must be >= {least}, got {value}", file=sys.stderr)
+            return EXIT_USAGE
+    if not (np.isfinite(args.lr) and args.lr > 0):
+        print(f"grasp-ranker: --lr must be a positive number, got {args.lr}", file=sys.stderr)
         return EXIT_USAGE
     if args.threads is not None:
         torch.set_num_threads(args.threads)

@@ -60,5 +60,10 @@ def test_bad_ranker_commands_name_the_problem(tmp_path, capsys):
     assert "seed_1.npz: missing array(s) grid, scalars, cycle" in capsys.readouterr().err
     assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "r.pt"), "--val-fraction", "1"]) == 2
     assert "--val-fraction must be in [0, 1)" in capsys.readouterr().err
+    for flag, value, message in (("--batch", "1", "--batch must be >= 2, got 1"),
+                                 ("--threads", "-1", "--threads must be >= 1, got -1"),
+                                 ("--lr", "nan", "--lr must be a positive number, got nan")):
+        assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "r.pt"), flag, value]) == 2
+        assert message in capsys.readouterr().err
     assert main(["collect", "--config", _sampler_config(tmp_path), "--seeds", "9-3", "--out", str(tmp_path)]) == 2
     assert "seeds '9-3' name no seed" in capsys.readouterr().err
