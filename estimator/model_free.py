@@ -6,7 +6,10 @@ It sees only what the cameras saw, never a simulator's meshes:
 2. estimate normals from the points (PCA over neighbours), each oriented toward the camera that saw
    the point; find the dominant plane (the table) with RANSAC: its points are obstacles, never contacts;
 3. sample contact points; from each, search the cloud along the inward normal for an opposing
-   surface point within the gripper's opening; the pair gives the closing axis and the width;
+   surface point within the gripper's opening; the pair gives the closing axis and the width.
+   Side faces seen from one side get their far contact inferred where the visible top ends; thin
+   parts lying flat (a spoon's handle, a clamp's jaw) show only a narrow top strip, and are closed
+   across its narrow extent just below its edges;
 4. spin approach directions about the closing axis (within ``max_approach_angle_deg`` of the
    reference camera's viewing direction, since the table is in front of it) at the GraspNet depths;
 5. score each grasp by the antipodal force-closure test on the observed normals
@@ -56,6 +59,18 @@ class ModelFreeConfig:
         max_gap_m: an inferred far contact is where the visible top has a gap larger than this [m].
         max_side_tilt_deg: seeds of inferred pairs have normals within this of horizontal.
         inferred_penalty: score handicap of pairs whose far contact is inferred, not observed.
+        strip_radius_m: a seed on a top face (normal within ``max_strip_tilt_deg`` of up) is on a thin
+            part when its visible top, searched this far around it, ends on both sides of it across
+            the part's narrow extent (strip pairs, see ``_strip_pairs``) [m].
+        max_strip_tilt_deg: seeds of strip pairs have normals within this of up.
+        strip_seeds: top-face seeds searched for strips (the first of the random seeds; the search
+            around each is the sampler's costliest step per seed).
+        strip_depths_m: finger depths past the top edges tried for strip pairs: the part is thin, so
+            the fingers reach only a few millimetres below its top.
+        min_strip_width_m: narrowest strip closed on [m] (``min_width_m`` guards observed pairs
+            against pairing a surface with itself; a strip's width is measured, not paired).
+        min_strip_run_m: the strip runs on at least this far either side of the seed along its
+            length, so that both finger pads meet it (no strip pairs on its corners) [m].
         min_width_m: smallest contact distance considered [m].
         width_margin_m: the gripper opens this much wider than the contact distance [m].
         max_normal_angle_deg: the opposing normal must be within this of the closing axis.
@@ -79,6 +94,12 @@ class ModelFreeConfig:
     max_gap_m: float = 0.006
     max_side_tilt_deg: float = 15.0
     inferred_penalty: float = 1.0
+    strip_radius_m: float = 0.03
+    max_strip_tilt_deg: float = 30.0
+    strip_seeds: int = 300
+    strip_depths_m: tuple[float, ...] = (0.005, 0.01)
+    min_strip_width_m: float = 0.006
+    min_strip_run_m: float = 0.005
     min_width_m: float = 0.018
     width_margin_m: float = 0.02
     max_normal_angle_deg: float = 20.0
@@ -100,6 +121,9 @@ class ModelFreeConfig:
         check(0 < self.max_normal_angle_deg < 90, "max_normal_angle_deg", "must be in (0, 90)")
         check(0 <= self.max_approach_angle_deg <= 90, "max_approach_angle_deg", "must be in [0, 90]")
         check(len(self.depths_m) >= 1 and min(self.depths_m) >= 0, "depths_m", "needs values >= 0")
+        check(len(self.strip_depths_m) >= 1 and min(self.strip_depths_m) >= 0, "strip_depths_m", "needs values >= 0")
+        check(0 <= self.max_strip_tilt_deg < 90, "max_strip_tilt_deg", "must be in [0, 90)")
+        check(self.strip_radius_m > self.max_gap_m, "strip_radius_m", "must exceed max_gap_m")
         check(self.max_grasps >= 1, "max_grasps", "must be >= 1")
 
 
@@ -124,7 +148,7 @@ class ModelFreeEstimator:
             return GraspSet.empty()
         tree = cKDTree(points)
         contacts = self._contact_pairs(points, normals, candidates, up, tree, rng)
-        if contacts is None:
+        if len(contacts[0]) == 0:
             return GraspSet.empty()
         return self._grasps(points, tree, up, table_offset, *contacts)
 
@@ -165,13 +189,14 @@ class ModelFreeEstimator:
         return plane
 
     def _contact_pairs(self, points, normals, candidates, up, tree, rng):
-        """Contact pairs (p0, n0, p1, n1 each (M, 3), observed (M,) bool), or None.
+        """Contact pairs (p0, n0, p1, n1 each (M, 3), observed (M,) bool, strip (M,) bool).
 
         From each seed contact, the closing line runs along its inward normal.  An *observed* pair
         has a second cloud point on that line whose normal opposes it.  Otherwise, for a seed on a
         side face (normal within ``max_side_tilt_deg`` of horizontal), the far contact is *inferred*
         where the object's visible top ends along the (horizontal) closing line, with the mirrored
-        normal: the back of an object is never seen from two views on one side of it.
+        normal: the back of an object is never seen from two views on one side of it.  Seeds on top
+        faces add the *strip* pairs of ``_strip_pairs`` (inferred too).
         """
         cfg = self.config
         r = cfg.line_radius_m
@@ -195,14 +220,63 @@ class ModelFreeEstimator:
         far = np.where(first >= 0, near[ok][np.maximum(first, 0)] if ok.any() else -1, -1)
         extent, u_side = self._inferred_extent(points, seeds, u, normals[seeds], up, tree, is_candidate, far >= 0)
         rows = np.flatnonzero((far >= 0) | np.isfinite(extent))
-        if len(rows) == 0:
-            return None
         is_obs = far[rows] >= 0
         p0, n0 = points[seeds[rows]], normals[seeds[rows]]
         p1 = np.where(is_obs[:, None], points[np.maximum(far[rows], 0)],
                       p0 + np.nan_to_num(extent[rows], posinf=0.0)[:, None] * u_side[rows])
         n1 = np.where(is_obs[:, None], normals[np.maximum(far[rows], 0)], u_side[rows])
-        return p0, n0, p1, n1, is_obs
+        top = seeds[normals[seeds] @ up >= np.cos(np.deg2rad(cfg.max_strip_tilt_deg))][: cfg.strip_seeds]
+        s0, s1, e = self._strip_pairs(points, top, up, tree, is_candidate)
+        return (np.concatenate([p0, s0]), np.concatenate([n0, -e]), np.concatenate([p1, s1]),
+                np.concatenate([n1, e]), np.concatenate([is_obs, np.zeros(len(e), dtype=bool)]),
+                np.concatenate([np.zeros(len(rows), dtype=bool), np.ones(len(e), dtype=bool)]))
+
+    def _strip_pairs(self, points, seeds, up, tree, is_candidate):
+        """Pairs across thin parts lying flat: (p0 (S', 3), p1 (S', 3), closing direction e (S', 3)).
+
+        Around each top-face seed, the candidate points within ``strip_radius_m`` give the part's
+        narrow horizontal direction e (the minor axis of their horizontal spread).  In the band
+        ``line_radius_m`` either side of the line through the seed along e (and within
+        ``max_gap_m`` of its height), the visible top must end on both sides (a gap wider than
+        ``max_gap_m``, or nothing more) before ``strip_radius_m`` less ``max_gap_m``, and along the
+        line across it run on ``min_strip_run_m`` either way: then the part is a strip of that
+        width, and the contacts are its two edges at the seed's height, with normals -e and +e.
+        """
+        cfg = self.config
+        r, radius = cfg.line_radius_m, cfg.strip_radius_m
+        max_w = self.gripper.max_width_m - cfg.width_margin_m
+        empty = np.zeros((0, 3))
+        owner, near = _pairs_within(tree, points[seeds][:, None, :], radius, is_candidate)
+        if len(owner) == 0:
+            return empty, empty, empty
+        d = points[near] - points[seeds][owner]
+        # a horizontal basis (b1, b2) and each seed's 2 x 2 spread in it
+        b1 = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
+        b1 /= np.linalg.norm(b1)
+        b2 = np.cross(up, b1)
+        h1, h2 = d @ b1, d @ b2
+        c11, c12, c22 = (np.bincount(owner, w, len(seeds)) for w in (h1 * h1, h1 * h2, h2 * h2))
+        # the spread's major axis is at angle 0.5 atan2(2 c12, c11 - c22) from b1; the narrow one across it
+        angle = 0.5 * np.arctan2(2 * c12, c11 - c22) + 0.5 * np.pi
+        e = np.cos(angle)[:, None] * b1 + np.sin(angle)[:, None] * b2
+        across, along = _rowdot(d, e[owner]), _rowdot(d, np.cross(up, e)[owner])
+        level = np.abs(d @ up) < cfg.max_gap_m
+
+        def runs(s, off_line):
+            # how far the visible top runs from the seed along s, each way, near the line
+            band = level & (np.abs(off_line) < r)
+            o, s = owner[band], s[band]
+            ahead = s >= 0
+            return (_run_extent(o[ahead], s[ahead], len(seeds), cfg.max_gap_m),
+                    _run_extent(o[~ahead], -s[~ahead], len(seeds), cfg.max_gap_m))
+
+        plus, minus = runs(across, along)
+        width = plus + minus
+        ok = ((plus < radius - cfg.max_gap_m) & (minus < radius - cfg.max_gap_m)
+              & (width > cfg.min_strip_width_m) & (width < max_w)
+              & (np.minimum(*runs(along, across)) >= cfg.min_strip_run_m))
+        p, e = points[seeds[ok]], e[ok]
+        return p - minus[ok][:, None] * e, p + plus[ok][:, None] * e, e
 
     def _inferred_extent(self, points, seeds, u, seed_normals, up, tree, is_candidate, has_pair):
         """Per seed, the inferred contact distance along the horizontal closing line (inf where none)
@@ -232,22 +306,14 @@ class ModelFreeEstimator:
         lateral = _rowdot(d, np.cross(uh, up))
         band = ((np.abs(lateral) < r) & (along > 0) & (v > -r) & (v < max_w) & (_rowdot(d, d) <= max_w**2))
         owner, along = owner[band], along[band]
-        order = np.lexsort((along, owner))
-        owner, along = owner[order], along[order]
-        groups, start, count = np.unique(owner, return_index=True, return_counts=True)
-        end = start + count  # one past each seed's last band point, ``along`` ascending within
-        # each seed's first gap (a gap position k: along[k + 1] - along[k] > max_gap_m, same seed)
-        gap = np.zeros(len(along), dtype=bool)
-        gap[:-1] = (np.diff(along) > cfg.max_gap_m) & (owner[1:] == owner[:-1])
-        gaps = np.append(np.flatnonzero(gap), len(along))  # sentinel: no gap
-        first_gap = gaps[np.searchsorted(gaps, start)]
-        value = along[np.where(first_gap < end, first_gap, end - 1)]
-        # nothing of the object next to the seed, or too few points to tell
-        valid = (count >= 3) & (along[start] <= cfg.max_gap_m) & (value > cfg.min_width_m) & (value < max_w)
-        extent[groups[valid]] = value[valid]
+        value = _run_extent(owner, along, len(u), cfg.max_gap_m)
+        count = np.bincount(owner, minlength=len(u))
+        # too few points to tell
+        valid = (count >= 3) & (value > cfg.min_width_m) & (value < max_w)
+        extent[valid] = value[valid]
         return extent, u_side
 
-    def _grasps(self, points, tree, up, table_offset, p0, n0, p1, n1, observed) -> GraspSet:
+    def _grasps(self, points, tree, up, table_offset, p0, n0, p1, n1, observed, strip) -> GraspSet:
         cfg, g = self.config, self.gripper
         # Rank the pairs by their friction need first: the approach does not change it, and the
         # collision test of every approach and depth is the expensive part.
@@ -260,7 +326,7 @@ class ModelFreeEstimator:
         if not order:
             return GraspSet.empty()
         order = np.asarray(order)
-        p0, p1, mu, pre = p0[order], p1[order], mu[order], pre[order]
+        p0, p1, mu, pre, strip = p0[order], p1[order], mu[order], pre[order], strip[order]
         axis = p1 - p0
         width = np.linalg.norm(axis, axis=1)
         y = axis / width[:, None]
@@ -274,14 +340,20 @@ class ModelFreeEstimator:
         b0 = np.cross(y, a0)
         span = np.deg2rad(cfg.max_approach_angle_deg)
         angles = np.linspace(-span, span, cfg.approach_angles) if cfg.approach_angles > 1 else np.zeros(1)
-        depths = np.asarray(cfg.depths_m)
-        n_pair, n_ang, n_dep = len(p0), len(angles), len(depths)
+        # (pairs, D) finger depths per pair: its kind's, NaN-padded to the longer list
+        n_dep = max(len(cfg.depths_m), len(cfg.strip_depths_m))
+        rows = [np.pad(np.asarray(d, dtype=np.float64), (0, n_dep - len(d)), constant_values=np.nan)
+                for d in (cfg.depths_m, cfg.strip_depths_m)]
+        depths = np.where(strip[:, None], rows[1], rows[0])
+        n_pair, n_ang = len(p0), len(angles)
         x = (np.cos(angles)[None, :, None] * a0[:, None, :] + np.sin(angles)[None, :, None] * b0[:, None, :])
         x = np.broadcast_to(x[:, :, None, :], (n_pair, n_ang, n_dep, 3)).reshape(-1, 3)
         yy = np.broadcast_to(y[:, None, None, :], (n_pair, n_ang, n_dep, 3)).reshape(-1, 3)
         R = np.stack([x, yy, np.cross(x, yy)], axis=2)
         pair = np.repeat(np.arange(n_pair), n_ang * n_dep)
-        depth = np.tile(depths, n_pair * n_ang)
+        depth = np.broadcast_to(depths[:, None, :], (n_pair, n_ang, n_dep)).reshape(-1)
+        real = np.flatnonzero(np.isfinite(depth))
+        R, pair, depth = R[real], pair[real], depth[real]
         open_w = np.minimum(width[pair] + cfg.width_margin_m, g.max_width_m)
         t = centre[pair]
         # The gripper approaches opened to the grasp's width, so its boxes are tested at that opening,
@@ -325,6 +397,28 @@ def _pairs_within(tree: cKDTree, centres: NDArray, radius: float,
     mine = keep[point]
     key = np.unique(owner[mine] * len(keep) + point[mine])
     return key // len(keep), key % len(keep)
+
+
+def _run_extent(owner: NDArray[np.int64], along: NDArray, n: int, max_gap: float) -> NDArray[np.float64]:
+    """(n,) per owner id in [0, n), how far its ``along`` values (>= 0) run from 0 without a gap wider
+    than ``max_gap``: the value before the first such gap, or the largest; inf for an owner without
+    values or whose smallest is already beyond ``max_gap`` (nothing next to it)."""
+    out = np.full(n, np.inf)
+    if len(owner) == 0:
+        return out
+    order = np.lexsort((along, owner))
+    owner, along = owner[order], along[order]
+    groups, start, count = np.unique(owner, return_index=True, return_counts=True)
+    end = start + count  # one past each owner's last value, ascending within
+    # each owner's first gap (a gap position k: along[k + 1] - along[k] > max_gap, same owner)
+    gap = np.zeros(len(along), dtype=bool)
+    gap[:-1] = (np.diff(along) > max_gap) & (owner[1:] == owner[:-1])
+    gaps = np.append(np.flatnonzero(gap), len(along))  # sentinel: no gap
+    first_gap = gaps[np.searchsorted(gaps, start)]
+    value = along[np.where(first_gap < end, first_gap, end - 1)]
+    near = along[start] <= max_gap
+    out[groups[near]] = value[near]
+    return out
 
 
 def _first_per_group(group: NDArray[np.int64], key: NDArray, n: int) -> NDArray[np.int64]:

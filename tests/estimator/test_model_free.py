@@ -101,6 +101,38 @@ def _contact_pairs_one_seed_at_a_time(est, points, normals, candidates, up, tree
     return [np.asarray(col) for col in zip(*out)]
 
 
+def _strip_pairs_one_seed_at_a_time(est, points, normals, seeds, up, tree, is_candidate):
+    """The strip search written plainly: [(edge, other edge)] per top seed that is on a strip."""
+    cfg = est.config
+    max_w = GRIPPER.max_width_m - cfg.width_margin_m
+    out = []
+    top = [i for i in seeds if normals[i] @ up >= np.cos(np.deg2rad(cfg.max_strip_tilt_deg))]
+    for i in top[: cfg.strip_seeds]:
+        near = np.asarray(tree.query_ball_point(points[i], cfg.strip_radius_m))
+        d = points[near[is_candidate[near]]] - points[i]
+        h = d - np.outer(d @ up, up)
+        e = np.linalg.eigh(h.T @ h)[1][:, 1]  # the 3 x 3 spread: up (~0), then the narrow direction
+
+        def ends(direction, d=d):
+            band = (np.abs(d @ np.cross(up, direction)) < cfg.line_radius_m) & (np.abs(d @ up) < cfg.max_gap_m)
+            s = d[band] @ direction
+            out = []
+            for along in (np.sort(s[s >= 0]), np.sort(-s[s < 0])):
+                if len(along) == 0 or along[0] > cfg.max_gap_m:
+                    out.append(np.inf)
+                    continue
+                gaps = np.flatnonzero(np.diff(along) > cfg.max_gap_m)
+                out.append(along[gaps[0]] if len(gaps) else along[-1])
+            return out
+
+        plus, minus = ends(e)
+        if (max(plus, minus) < cfg.strip_radius_m - cfg.max_gap_m
+                and cfg.min_strip_width_m < plus + minus < max_w
+                and min(ends(np.cross(up, e))) >= cfg.min_strip_run_m):
+            out.append((points[i] - minus * e, points[i] + plus * e))
+    return out
+
+
 def test_contact_search_finds_what_a_per_seed_search_finds(scene):
     from scipy.spatial import cKDTree
 
@@ -109,10 +141,53 @@ def test_contact_search_finds_what_a_per_seed_search_finds(scene):
     views = [(ref, np.zeros(3)), (transform_points(T_ref_aux, aux), T_ref_aux[:3, 3])]
     points, normals, table, up, _ = est._fuse(views)
     candidates, tree = np.flatnonzero(~table), cKDTree(points)
-    p0, _, p1, _, observed = est._contact_pairs(points, normals, candidates, up, tree, np.random.default_rng(0))
+    p0, _, p1, _, observed, strip = est._contact_pairs(points, normals, candidates, up, tree,
+                                                       np.random.default_rng(0))
     q0, q1, q_observed = _contact_pairs_one_seed_at_a_time(est, points, normals, candidates, up, tree,
                                                            np.random.default_rng(0))
-    assert observed.sum() > 10 and (~observed).sum() > 10  # both kinds of pair occur here
-    np.testing.assert_array_equal(observed, q_observed)
-    np.testing.assert_allclose(p0, q0, atol=1e-12)
-    np.testing.assert_allclose(p1, q1, atol=1e-12)
+    assert observed.sum() > 10 and (~observed & ~strip).sum() > 10  # both kinds of pair occur here
+    np.testing.assert_array_equal(observed[~strip], q_observed)
+    np.testing.assert_allclose(p0[~strip], q0, atol=1e-12)
+    np.testing.assert_allclose(p1[~strip], q1, atol=1e-12)
+    # The strip pairs: the same edges, the pair's order aside (a narrow axis has no sign).
+    seeds = np.random.default_rng(0).choice(candidates, size=min(est.config.num_contacts, len(candidates)),
+                                            replace=False)
+    is_candidate = np.zeros(len(points), dtype=bool)
+    is_candidate[candidates] = True
+    plain = _strip_pairs_one_seed_at_a_time(est, points, normals, seeds, up, tree, is_candidate)
+    assert len(plain) == strip.sum()
+    for (a, b), c, d in zip(plain, p0[strip], p1[strip]):
+        if np.linalg.norm(a - c) > np.linalg.norm(a - d):
+            c, d = d, c
+        np.testing.assert_allclose([c, d], [a, b], atol=1e-9)
+
+
+def _bar_cloud(T_table_camera, width_m=0.016, height_m=0.016, length_m=0.15, spacing_m=0.0015):
+    """What a camera straight above sees of a bar lying along table x (its top face and the
+    table around it), in the camera frame."""
+    g = np.arange(-0.12, 0.12, spacing_m)
+    x, y = np.meshgrid(g, g, indexing="ij")
+    on_bar = (np.abs(x) < length_m / 2) & (np.abs(y) < width_m / 2)
+    p = np.stack([x.ravel(), y.ravel(), np.where(on_bar, height_m, 0.0).ravel()], axis=1)
+    return transform_points(invert(T_table_camera), p)
+
+
+def test_a_thin_bar_seen_from_above_is_closed_across_its_top():
+    import trimesh
+
+    from estimator.analysis import AnalysisScene
+
+    T_ref = look_at([0.0, 0.0, 0.5], [0.0, 0.0, 0.0], up=(1.0, 0.0, 0.0))
+    grasps = ModelFreeEstimator(GRIPPER).predict(_bar_cloud(T_ref))
+    assert len(grasps) >= 5
+    top = grasps[np.arange(5)].transformed(T_ref)
+    # No side of the bar is seen: every grasp is a strip pair, just below its top; the best close
+    # straight across it (those at its very end close on a corner, askew).
+    assert np.all(np.isin(top.depth, ModelFreeConfig().strip_depths_m))
+    assert np.all(np.abs(top.rotation[:3, 1, 1]) > np.cos(np.deg2rad(5)))  # closing along table y
+    np.testing.assert_allclose(top.width[:3], 0.016 + ModelFreeConfig().width_margin_m, atol=0.004)
+    assert np.all(np.abs(top.translation[:3, 1]) < 0.002)
+    bar = AnalysisScene([trimesh.creation.box((0.15, 0.016, 0.016))], [7],
+                        make_transform(np.eye(3), [0.0, 0.0, 0.008])[None])
+    result = analyze(bar, top.rotation, top.translation, top.width, top.depth, GRIPPER)
+    assert np.all(~result.collision & (result.object_id == 7) & (result.mu > 0) & (result.mu <= 0.5)), result.mu
