@@ -362,11 +362,15 @@ class ModelFreeEstimator:
         m = cfg.collision_margin_m
         boxes[:, :BOX_INNER, 0] -= m
         boxes[:, :BOX_INNER, 1] += m
-        blocked = any_point_in_boxes(points, R, t, boxes[:, [BOX_LEFT, BOX_RIGHT, BOX_PALM, BOX_CORRIDOR]], tree)
+        blocked = np.zeros(len(R), dtype=bool)
         if table_offset is not None:
             # The lowest finger corner must clear the table (noise and calibration make the observed
-            # table points an unreliable test this close to it).
-            blocked |= lowest_finger_height(boxes, R, t, up, table_offset) < cfg.table_clearance_m
+            # table points an unreliable test this close to it).  The cheap test first: only the
+            # grasps it passes go through the point test.
+            blocked = lowest_finger_height(boxes, R, t, up, table_offset) < cfg.table_clearance_m
+        test = np.flatnonzero(~blocked)
+        blocked[test] = any_point_in_boxes(points, R[test], t[test],
+                                           boxes[test][:, [BOX_LEFT, BOX_RIGHT, BOX_PALM, BOX_CORRIDOR]], tree)
         free = np.flatnonzero(~blocked)
         holds = any_point_in_boxes(points, R[free], t[free], boxes[free][:, [BOX_INNER]], tree)
         keep = free[holds]
