@@ -76,21 +76,28 @@ def collect_seed(cfg: AppConfig, seed: int, out: Path, ranker_config) -> int:
     return len(f)
 
 
-def load_collected(folder: Path):
-    """(features, held (N,), group (N,) = seed * 1000 + cycle, seeds) of every ``seed_<N>.npz`` in ``folder``.
+def load_collected(folders: Sequence[Path]):
+    """(features, held (N,), group (N,) = seed * 1000 + cycle, seeds) of every ``seed_<N>.npz`` in
+    ``folders``, in seed order.
 
     Raises:
-        FileNotFoundError: no such folder or no file in it.
-        ValueError: a file without the expected arrays (named).
+        FileNotFoundError: a folder without such files.
+        ValueError: a file without the expected arrays, or a seed in two folders (named).
     """
     from estimator.ranker import RankerFeatures
 
-    files = sorted(folder.glob("seed_*.npz"), key=lambda p: int(p.stem.split("_")[1]))
-    if not files:
-        raise FileNotFoundError(f"no seed_<N>.npz files in {folder} (run grasp-ranker collect first)")
+    by_seed: dict[int, Path] = {}
+    for folder in folders:
+        files = list(folder.glob("seed_*.npz"))
+        if not files:
+            raise FileNotFoundError(f"no seed_<N>.npz files in {folder} (run grasp-ranker collect first)")
+        for path in files:
+            seed = int(path.stem.split("_")[1])
+            if seed in by_seed:
+                raise ValueError(f"seed {seed} is in both {by_seed[seed].parent} and {folder}")
+            by_seed[seed] = path
     grids, scalars, held, group, seeds = [], [], [], [], []
-    for path in files:
-        seed = int(path.stem.split("_")[1])
+    for seed, path in sorted(by_seed.items()):
         with np.load(path) as data:
             missing = [k for k in FILE_KEYS if k not in data]
             if missing:
@@ -114,7 +121,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="object split of the scenes (default seen: the benchmarks use novel objects)")
     c.add_argument("--out", type=Path, required=True, help="folder for seed_<N>.npz")
     t = sub.add_parser("train", help="train a ranker on collected candidates")
-    t.add_argument("--data", type=Path, required=True, help="folder written by collect")
+    t.add_argument("--data", type=Path, nargs="+", required=True, help="folder(s) written by collect")
     t.add_argument("--out", type=Path, required=True, help="checkpoint to write")
     t.add_argument("--epochs", type=int, default=20)
     t.add_argument("--batch", type=int, default=256)
@@ -172,7 +179,7 @@ def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     features, held, group, seeds = load_collected(args.data)
     config = RankerConfig()
     if features.grid.shape[1:] != (4, *config.shape):
-        print(f"grasp-ranker: {args.data} holds grids of shape {features.grid.shape[1:]}, "
+        print(f"grasp-ranker: {' '.join(map(str, args.data))} hold grids of shape {features.grid.shape[1:]}, "
               f"the ranker expects {(4, *config.shape)}", file=sys.stderr)
         return EXIT_USAGE
     rng = np.random.default_rng(args.seed)
@@ -190,7 +197,7 @@ def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     result = train_ranker(features, held, group, config=config, val_groups=val_groups, epochs=args.epochs,
                           batch=args.batch, lr=args.lr, seed=args.seed, progress=progress)
     result.ranker.metadata.update({
-        "command": " ".join(["grasp-ranker", *argv]), "data": str(args.data),
+        "command": " ".join(["grasp-ranker", *argv]), "data": [str(d) for d in args.data],
         "seeds": [min(seeds), max(seeds), len(seeds)], "val_seeds": val_seeds,
         "candidates": int(len(held)), "held_fraction": float(held.mean()), "epochs": args.epochs,
         "lr": args.lr, "batch": args.batch, "seed": args.seed, "wall_s": round(time.perf_counter() - t0, 1),

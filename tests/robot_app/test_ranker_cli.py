@@ -45,6 +45,15 @@ def test_collect_train_and_run_with_the_ranker(tmp_path, capsys):
     assert ranker.metadata["seeds"] == [5, 6, 2] and len(ranker.metadata["val_seeds"]) == 1
     assert ranker.metadata["command"] == f"grasp-ranker train --data {data} --out {out} --epochs 2 --val-fraction 0.5"
     assert [row["epoch"] for row in ranker.metadata["history"]] == [1, 2]
+    # Several folders train as one; a seed in two of them is refused.
+    more = tmp_path / "more"
+    assert main(["collect", "--config", config, "--seeds", "7", "--objects", "seen", "--out", str(more)]) == 0
+    assert main(["train", "--data", str(data), str(more), "--out", str(out), "--epochs", "1"]) == 0
+    assert load_ranker(out).metadata["seeds"] == [5, 7, 3]
+    (more / "seed_5.npz").write_bytes((data / "seed_5.npz").read_bytes())
+    capsys.readouterr()
+    assert main(["train", "--data", str(data), str(more), "--out", str(out)]) == 2
+    assert f"seed 5 is in both {data} and {more}" in capsys.readouterr().err
 
     ranked = _sampler_config(tmp_path, ranker=str(out))
     assert clutter_main(["--config", ranked, "--seed", "5", "--run-dir", str(tmp_path / "run")]) in (0, 1)
