@@ -263,12 +263,13 @@ class ModelFreeEstimator:
         level = np.abs(d @ up) < cfg.max_gap_m
 
         def runs(s, off_line):
-            # how far the visible top runs from the seed along s, each way, near the line
+            # how far the visible top runs from the seed along s, each way, near the line (the seed
+            # itself, at 0, starts both runs: nothing beyond it is a run of 0)
             band = level & (np.abs(off_line) < r)
             o, s = owner[band], s[band]
-            ahead = s >= 0
+            ahead, behind = s >= 0, s <= 0
             return (_run_extent(o[ahead], s[ahead], len(seeds), cfg.max_gap_m),
-                    _run_extent(o[~ahead], -s[~ahead], len(seeds), cfg.max_gap_m))
+                    _run_extent(o[behind], -s[behind], len(seeds), cfg.max_gap_m))
 
         plus, minus = runs(across, along)
         width = plus + minus

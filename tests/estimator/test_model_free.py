@@ -117,7 +117,7 @@ def _strip_pairs_one_seed_at_a_time(est, points, normals, seeds, up, tree, is_ca
             band = (np.abs(d @ np.cross(up, direction)) < cfg.line_radius_m) & (np.abs(d @ up) < cfg.max_gap_m)
             s = d[band] @ direction
             out = []
-            for along in (np.sort(s[s >= 0]), np.sort(-s[s < 0])):
+            for along in (np.sort(s[s >= 0]), np.sort(-s[s <= 0])):  # the seed (0) starts both
                 if len(along) == 0 or along[0] > cfg.max_gap_m:
                     out.append(np.inf)
                     continue
@@ -179,14 +179,14 @@ def test_a_thin_bar_seen_from_above_is_closed_across_its_top():
 
     T_ref = look_at([0.0, 0.0, 0.5], [0.0, 0.0, 0.0], up=(1.0, 0.0, 0.0))
     grasps = ModelFreeEstimator(GRIPPER).predict(_bar_cloud(T_ref))
-    assert len(grasps) >= 5
-    top = grasps[np.arange(5)].transformed(T_ref)
-    # No side of the bar is seen: every grasp is a strip pair, just below its top; the best close
-    # straight across it (those at its very end close on a corner, askew).
+    assert len(grasps) >= 3  # along the bar, after NMS
+    top = grasps.transformed(T_ref)
+    # No side of the bar is seen: every grasp is a strip pair just below its top, straight across it
+    # (none on its corners, where one finger would miss it).
     assert np.all(np.isin(top.depth, ModelFreeConfig().strip_depths_m))
-    assert np.all(np.abs(top.rotation[:3, 1, 1]) > np.cos(np.deg2rad(5)))  # closing along table y
-    np.testing.assert_allclose(top.width[:3], 0.016 + ModelFreeConfig().width_margin_m, atol=0.004)
-    assert np.all(np.abs(top.translation[:3, 1]) < 0.002)
+    assert np.all(np.abs(top.rotation[:, 1, 1]) > np.cos(np.deg2rad(5)))  # closing along table y
+    np.testing.assert_allclose(top.width, 0.016 + ModelFreeConfig().width_margin_m, atol=0.004)
+    assert np.all(np.abs(top.translation[:, 1]) < 0.002) and np.all(np.abs(top.translation[:, 0]) < 0.07)
     bar = AnalysisScene([trimesh.creation.box((0.15, 0.016, 0.016))], [7],
                         make_transform(np.eye(3), [0.0, 0.0, 0.008])[None])
     result = analyze(bar, top.rotation, top.translation, top.width, top.depth, GRIPPER)
