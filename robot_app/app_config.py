@@ -124,6 +124,9 @@ class SelectionConfig:
             candidates are tried most probable to hold first, as it judges them from the observed
             surface of both views; null = the order above.  Replaces ``observed_friction_mu``
             (the ranker sees the observed contacts' friction itself), so set one of the two.
+        min_probability: with a ranker, candidates it rates less likely than this to hold are not
+            tried (LOW_PROBABILITY): a run then ends with no valid grasp rather than with failed
+            attempts that may also push the objects around; 0 = try them all.
     """
 
     max_candidates: int = 30
@@ -136,10 +139,14 @@ class SelectionConfig:
     failed_grasp_radius_m: float = 0.03
     observed_friction_mu: float | None = None
     ranker: Path | None = None
+    min_probability: float = 0.0
 
     def __post_init__(self) -> None:
         check(self.ranker is None or self.observed_friction_mu is None, "ranker",
               "and observed_friction_mu both order the candidates; set one of them")
+        check(0 <= self.min_probability < 1, "min_probability", f"must be in [0, 1), got {self.min_probability}")
+        check(self.min_probability == 0 or self.ranker is not None, "min_probability",
+              "needs selection.ranker (it is the ranker's probability)")
         check(self.max_candidates >= 1, "max_candidates", "must be >= 1")
         check(0 <= self.max_width_excess_m <= 0.03, "max_width_excess_m",
               f"must be in [0, 0.03] m, got {self.max_width_excess_m}")

@@ -143,7 +143,8 @@ def _collect(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     mock = dict(cfg.mock)
     mock["scene"] = {**mock.get("scene", {}), "object_split": args.objects}
-    cfg = dataclasses.replace(cfg, mock=mock)
+    # every candidate is labelled, the ones the config's ranker would not try too
+    cfg = dataclasses.replace(cfg, mock=mock, selection=dataclasses.replace(cfg.selection, min_probability=0.0))
     seeds = parse_seeds(args.seeds)
     args.out.mkdir(parents=True, exist_ok=True)
     todo = [s for s in seeds if not (args.out / f"seed_{s}.npz").exists()]

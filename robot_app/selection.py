@@ -28,6 +28,7 @@ class CandidateRejection(enum.Enum):
     TOO_WIDE = "TOO_WIDE"
     OUTSIDE_WORKSPACE = "OUTSIDE_WORKSPACE"
     TILT = "TILT"
+    LOW_PROBABILITY = "LOW_PROBABILITY"
     SAFETY = "SAFETY"
 
 
@@ -56,8 +57,9 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
             ``selection.failed_grasp_radius_m`` of one go after all others, so a failure is not
             simply repeated.
         preferred: (N,) bool, candidates to try before the others; None = key order alone.
-        key: (N,) the order to try candidates in, highest first (a grasp ranker's probability);
-            None = the estimator's score.  ``selection.min_score`` always applies to the score.
+        key: (N,) the order to try candidates in, highest first (a grasp ranker's probability:
+            ``selection.min_probability`` applies to it); None = the estimator's score.
+            ``selection.min_score`` always applies to the score.
 
     Returns:
         ([(index into grasps_base, T_base_grasp for planning)], Counter of rejections by reason).
@@ -78,6 +80,8 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
             rejected[CandidateRejection.OUTSIDE_WORKSPACE] += 1
         elif -grasps_base.rotation[i][2, 0] < cos_tilt:  # approach . (0, 0, -1)
             rejected[CandidateRejection.TILT] += 1
+        elif key is not None and order_key[i] < sel.min_probability:
+            rejected[CandidateRejection.LOW_PROBABILITY] += 1
         else:
             out.append((int(i), execution_pose(grasps_base, int(i))))
     if failed_base is not None and len(failed_base) and out:

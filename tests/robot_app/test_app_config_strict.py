@@ -104,3 +104,7 @@ def test_a_ranker_that_is_missing_or_set_beside_the_observed_friction_fails_at_l
         load_app_config(missing)
     (tmp_path / "ranker.pt").write_bytes(b"")
     assert load_app_config(missing).selection.ranker == tmp_path / "ranker.pt"  # resolved against the config
+    with pytest.raises(ConfigError, match=r"selection\.min_probability.*needs selection\.ranker"):
+        load_app_config(_demo(tmp_path, selection={"min_probability": 0.3}))
+    with pytest.raises(ConfigError, match=r"selection\.min_probability.*must be in \[0, 1\), got 1\.0"):
+        load_app_config(_demo(tmp_path, selection={"ranker": "ranker.pt", "min_probability": 1.0}))

@@ -56,3 +56,6 @@ def test_a_ranker_key_replaces_the_score_order_and_min_score_still_applies_to_th
     picky = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_score=0.3))
     kept, rejected = select_candidates(grasps, model.gripper, picky, model.cell, key=key)
     assert [i for i, _ in kept] == [3, 2, 0] and rejected == {CandidateRejection.LOW_SCORE: 1}
+    unlikely = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_probability=0.5))
+    kept, rejected = select_candidates(grasps, model.gripper, unlikely, model.cell, key=key)
+    assert [i for i, _ in kept] == [1, 3] and rejected == {CandidateRejection.LOW_PROBABILITY: 2}
