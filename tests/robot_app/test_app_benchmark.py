@@ -19,7 +19,7 @@ def test_oracle_ranking_plans_only_the_grasp_the_mock_holds(tmp_path, monkeypatc
     app = importlib.import_module("app")
     cfg = app_config(tmp_path, scene_file=ball_scene(tmp_path / "ball.json"))
     # the observed-contact order instead of the demo's ranker
-    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None,
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None, min_probability=0.0,
                                                                  observed_friction_mu=mu))
     worlds = []
     monkeypatch.setattr(robot_app.clutter, "select_candidates",

@@ -121,7 +121,8 @@ def test_unreachable_best_grasp_falls_through_to_the_next_candidate(tmp_path):
                           translation=[[0.0, -0.6, 0.57]], depth=0.02)
     cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"))
     # score order (no ranker), so the unreachable grasp is planned first
-    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, workspace_margin_m=1.0, ranker=None))
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, workspace_margin_m=1.0, ranker=None,
+                                                                 min_probability=0.0))
     summary, _, events = run(cfg, tmp_path, TopObjectEstimator(extra=far))
     rejected = [e for e in events if e["kind"] == "candidate_rejected"]
     chosen = [e for e in events if e["kind"] == "chosen"]
@@ -137,6 +138,11 @@ def test_grasp_in_empty_space_slips_and_two_failures_end_the_run(tmp_path):
             return g.transformed(np.array([[1, 0, 0, 0.1], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]))
 
     cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"))
+    # The demo's ranker rates grasps on nothing below its min_probability: none is tried.
+    summary, _, events = run(cfg, tmp_path, Beside(), name="ranked")
+    assert summary.stop_reason == "NO_VALID_GRASP" and summary.attempts == 0
+    assert all(e["rejected"].get("LOW_PROBABILITY", 0) > 0 for e in events if e["kind"] == "candidates")
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_probability=0.0))
     summary, world, events = run(cfg, tmp_path, Beside())
     assert summary.stop_reason == "CONSECUTIVE_FAILURES" and summary.attempts == 2 and summary.successes == 0
     assert [e["outcome"] for e in events if e["kind"] == "attempt"] == ["SLIPPED", "SLIPPED"]
@@ -147,7 +153,7 @@ def test_grasp_in_empty_space_slips_and_two_failures_end_the_run(tmp_path):
 def test_observed_contacts_put_a_lower_scored_grasp_on_the_ball_before_one_in_empty_space(tmp_path, mu):
     cfg = app_config(tmp_path, scene_file=ball_scene(tmp_path / "ball.json"))
     # the observed-contact order instead of the demo's ranker
-    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None,
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None, min_probability=0.0,
                                                                  observed_friction_mu=mu))
     summary, _, events = run(cfg, tmp_path, EmptySpaceFirst(width_m=0.09))
     assert summary.successes == 1
@@ -174,7 +180,7 @@ class _PreferBall:
 
 def test_a_ranker_orders_the_candidates_and_on_candidates_sees_them(tmp_path):
     cfg = app_config(tmp_path, scene_file=ball_scene(tmp_path / "ball.json"))
-    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None))
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None, min_probability=0.0))
     ranker, views = _PreferBall(), []
     with open_session(cfg, run_dir=tmp_path / "run", estimator=EmptySpaceFirst(width_m=0.09), ranker=ranker,
                       on_candidates=views.append) as session:

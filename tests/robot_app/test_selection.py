@@ -30,8 +30,10 @@ def test_a_request_a_little_wider_than_the_gripper_opens_it_fully_and_a_much_wid
 
 
 def _four_top_down_grasps():
-    """(demo config, robot model, 4 top-down grasps 3 cm above the table centre scored 0.9, 0.2, 0.7, 0.4)."""
+    """(demo config without its probability floor, robot model, 4 top-down grasps 3 cm above the table
+    centre scored 0.9, 0.2, 0.7, 0.4)."""
     cfg = load_app_config(DEMO)
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_probability=0.0))
     model = RobotModel.from_config(cfg.robot_config)
     centre = np.asarray(model.cell.table_origin_base_m) + [0.0, 0.0, 0.03]
     down = viewpoint_to_rotation(np.array([[0.0, 0.0, -1.0]] * 4), np.zeros(4))
