@@ -155,7 +155,7 @@ def test_contact_search_finds_what_a_per_seed_search_finds(scene):
     is_candidate = np.zeros(len(points), dtype=bool)
     is_candidate[candidates] = True
     plain = _strip_pairs_one_seed_at_a_time(est, points, normals, seeds, up, tree, is_candidate)
-    assert len(plain) == strip.sum()
+    assert strip.sum() > 5 and len(plain) == strip.sum()  # the 4 cm wide box top is a strip
     for (a, b), c, d in zip(plain, p0[strip], p1[strip]):
         if np.linalg.norm(a - c) > np.linalg.norm(a - d):
             c, d = d, c
