@@ -66,6 +66,15 @@ def test_no_objects_or_bad_input(scene):
         est.predict(ref, aux)
 
 
+def _plain_run(along, max_gap):
+    """How far sorted values (>= 0) run from 0 before the first gap wider than ``max_gap``; inf when
+    there are none or the first is already beyond it."""
+    if len(along) == 0 or along[0] > max_gap:
+        return np.inf
+    gaps = np.flatnonzero(np.diff(along) > max_gap)
+    return along[gaps[0]] if len(gaps) else along[-1]
+
+
 def _contact_pairs_one_seed_at_a_time(est, points, normals, candidates, up, tree, rng):
     """The contact search written plainly (each seed's whole max-width ball): the oracle."""
     cfg = est.config
@@ -92,10 +101,9 @@ def _contact_pairs_one_seed_at_a_time(est, points, normals, candidates, up, tree
         s, v, lateral = d @ u, d @ up, d @ np.cross(u, up)
         band = (np.abs(lateral) < cfg.line_radius_m) & (s > 0) & (v > -cfg.line_radius_m) & (v < max_w)
         along = np.sort(s[band])
-        if len(along) < 3 or along[0] > cfg.max_gap_m:
+        if len(along) < 3:
             continue
-        gaps = np.flatnonzero(np.diff(along) > cfg.max_gap_m)
-        extent = along[gaps[0]] if len(gaps) else along[-1]
+        extent = _plain_run(along, cfg.max_gap_m)
         if cfg.min_width_m < extent < max_w:
             out.append((points[i], points[i] + extent * u, False))
     return [np.asarray(col) for col in zip(*out)]
@@ -116,14 +124,8 @@ def _strip_pairs_one_seed_at_a_time(est, points, normals, seeds, up, tree, is_ca
         def ends(direction, d=d):
             band = (np.abs(d @ np.cross(up, direction)) < cfg.line_radius_m) & (np.abs(d @ up) < cfg.max_gap_m)
             s = d[band] @ direction
-            out = []
-            for along in (np.sort(s[s >= 0]), np.sort(-s[s <= 0])):  # the seed (0) starts both
-                if len(along) == 0 or along[0] > cfg.max_gap_m:
-                    out.append(np.inf)
-                    continue
-                gaps = np.flatnonzero(np.diff(along) > cfg.max_gap_m)
-                out.append(along[gaps[0]] if len(gaps) else along[-1])
-            return out
+            # the seed (0) starts both runs
+            return [_plain_run(np.sort(s[s >= 0]), cfg.max_gap_m), _plain_run(np.sort(-s[s <= 0]), cfg.max_gap_m)]
 
         plus, minus = ends(e)
         if (max(plus, minus) < cfg.strip_radius_m - cfg.max_gap_m
