@@ -74,6 +74,12 @@ class ObservationConfig:
             the reference capture, moves to the one that would see most of the reference view's
             occluded workspace volume (``robot_app.aux_view``).
         aux_choice_voxel_m: cube side of that occlusion test [m].
+        table_refine: correct each capture on the observed table plane (``robot_app.table_refine``):
+            level the camera pose's tilt (the hand-eye calibration's residual) and divide the depth
+            by its scale error, so that the table lies flat at the cell's table height.
+        table_refine_max_tilt_deg, table_refine_max_scale_error: a larger correction is not
+            applied but logged (``table_refine`` event, a warning): recalibrate the camera or check
+            the cell's ``table_origin_base_m``.
     """
 
     ref_height_m: float = 0.6
@@ -84,12 +90,19 @@ class ObservationConfig:
     use_aux: bool = True
     aux_choice: str = "first_reachable"
     aux_choice_voxel_m: float = 0.01
+    table_refine: bool = True
+    table_refine_max_tilt_deg: float = 2.0
+    table_refine_max_scale_error: float = 0.03
 
     def __post_init__(self) -> None:
         check(self.aux_choice in AUX_CHOICES, "aux_choice",
               f"must be one of {list(AUX_CHOICES)}, got {self.aux_choice!r}")
         check(0.002 <= self.aux_choice_voxel_m <= 0.05, "aux_choice_voxel_m",
               f"must be in [0.002, 0.05] m, got {self.aux_choice_voxel_m}")
+        check(0 < self.table_refine_max_tilt_deg <= 10, "table_refine_max_tilt_deg",
+              f"must be in (0, 10] deg, got {self.table_refine_max_tilt_deg}")
+        check(0 < self.table_refine_max_scale_error <= 0.1, "table_refine_max_scale_error",
+              f"must be in (0, 0.1], got {self.table_refine_max_scale_error}")
         check(0.2 <= self.ref_height_m <= 1.0, "ref_height_m", f"must be in [0.2, 1.0] m, got {self.ref_height_m}")
         check(not self.use_aux or len(self.aux_offsets_m) > 0, "aux_offsets_m", "needs at least one candidate")
         for i, off in enumerate(self.aux_offsets_m):

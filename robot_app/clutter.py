@@ -20,6 +20,7 @@ model-free sampler are interchangeable.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import logging
 import signal
@@ -34,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from estimator.cell import Box
-from estimator.geometry import look_at, transform_points
+from estimator.geometry import invert, look_at, transform_points
 from estimator.grasp import GraspSet
 from estimator.observed import ObservedSurface, observed_contact_mu, views_in_ref
 from estimator.pointcloud import cloud_from_depth, voxel_first_indices
@@ -47,6 +48,7 @@ from robot_app.runlog import RunLog
 from robot_app.safety import GuardedRobot, SafetyViolation
 from robot_app.selection import CandidateRejection, select_candidates
 from robot_app.signals import OperatorStop, hold
+from robot_app.table_refine import refine_on_table
 
 __all__ = ["AttemptOutcome", "ClutterRemoval", "GraspPredictor", "ObservationUnreachable", "RunSummary", "State",
            "ObservationPoses", "StopReason", "plan_observation_poses"]
@@ -300,11 +302,32 @@ class ClutterRemoval:
 
     # -- perception ------------------------------------------------------------------------
     def _capture(self, view: str) -> tuple[RGBDFrame, NDArray, NDArray]:
-        """(frame, measured joints, T_base_camera from them): the pose the arm really reached."""
+        """(frame, measured joints, T_base_camera): the pose the arm really reached, from the
+        joints and the hand-eye calibration, and the frame, both refined on the table plane
+        (``observation.table_refine``: the pose levelled, the depth divided by its scale)."""
         frame = self.camera.read(timeout_s=5.0)
         q_meas = self.robot.joint_positions()
-        T_base_camera = self.model.fk(q_meas, "camera")
-        self.log.save_frame(self._n.cycles, view, frame.color, frame.depth_m, frame.intrinsics.K, T_base_camera)
+        T_kinematic = self.model.fk(q_meas, "camera")
+        obs = self.cfg.observation
+        fix = None
+        if obs.table_refine:
+            points_cam = cloud_from_depth(frame.depth_m, frame.intrinsics.K, self._crop_box(), T_kinematic)
+            fix = refine_on_table(points_cam, T_kinematic, self.model.cell.table_z_base_m,
+                                  max_tilt_deg=obs.table_refine_max_tilt_deg,
+                                  max_scale_error=obs.table_refine_max_scale_error, seed=self._n.cycles)
+            self.log.event("table_refine", cycle=self._n.cycles, view=view, applied=fix.applied,
+                           tilt_deg=fix.tilt_deg, scale_error=fix.scale_error, inliers=fix.inliers)
+            if not fix.applied and fix.inliers:
+                log.warning("%s view: the table plane is tilted %.2f deg and %.1f %% farther than the calibration "
+                            "puts it (limits observation.table_refine_max_tilt_deg / _max_scale_error); not "
+                            "corrected: recalibrate the camera or check cell.table_origin_base_m",
+                            view, fix.tilt_deg, 100 * fix.scale_error)
+        T_base_camera = T_kinematic if fix is None else fix.T_base_camera
+        depth_scale = 1.0 if fix is None else fix.depth_scale
+        self.log.save_frame(self._n.cycles, view, frame.color, frame.depth_m, frame.intrinsics.K, T_base_camera,
+                            T_kinematic, depth_scale)
+        if depth_scale != 1.0:
+            frame = dataclasses.replace(frame, depth_m=frame.depth_m / depth_scale)
         return frame, q_meas, T_base_camera
 
     def _crop_box(self) -> Box:
@@ -326,7 +349,7 @@ class ClutterRemoval:
         if views.aux is None:
             return ref_cam, None, None, ref_base, objects
         aux_cam, aux_base = crop(views.aux, views.T_base_aux)
-        T_ref_aux = self.model.relative_camera_transform(views.q_ref, views.q_aux)
+        T_ref_aux = invert(views.T_base_ref) @ views.T_base_aux
         return ref_cam, aux_cam, T_ref_aux, np.concatenate([ref_base, aux_base]), objects
 
     # -- one cycle -------------------------------------------------------------------------

@@ -28,7 +28,7 @@ from scipy.spatial.transform import Rotation
 
 from estimator.cell import CellConfig, load_cell
 from estimator.config import ConfigError, check, load_config, load_yaml
-from estimator.geometry import invert, make_transform
+from estimator.geometry import make_transform
 from estimator.gripper import GripperConfig, load_gripper
 
 __all__ = ["CameraMount", "IKResult", "RobotConfig", "RobotModel", "read_T_flange_camera"]
@@ -389,7 +389,3 @@ class RobotModel:
     def grasp_to_tcp(self, T_base_grasp: ArrayLike) -> NDArray[np.float64]:
         """GraspNet gripper-frame pose(s) (..., 4, 4) (x = approach) -> TCP pose(s) (z = approach)."""
         return self.gripper.tcp_poses(T_base_grasp)
-
-    def relative_camera_transform(self, q_ref: ArrayLike, q_aux: ArrayLike) -> NDArray[np.float64]:
-        """``T_ref_aux`` (4, 4): the auxiliary camera pose in the reference camera frame."""
-        return invert(self.fk(q_ref, "camera")) @ self.fk(q_aux, "camera")

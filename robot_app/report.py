@@ -139,6 +139,7 @@ class CycleFacts:
     aux_points: int | None = None
     state_s: dict[str, float] = field(default_factory=lambda: defaultdict(float))
     fault: str | None = None
+    table_refine: dict[str, dict] = field(default_factory=dict)  # view -> its ``table_refine`` event
 
     @property
     def stage_s(self) -> dict[str, float]:
@@ -189,6 +190,8 @@ def cycle_facts(events: list[dict]) -> dict[int, CycleFacts]:
             of(e["cycle"]).outcome = "NO_GRASP"
         elif kind == "workspace_empty":
             of(e["cycle"]).outcome = "WORKSPACE_EMPTY"
+        elif kind == "table_refine":
+            of(e["cycle"]).table_refine[str(e["view"])] = e
     return facts
 
 
@@ -303,6 +306,14 @@ def _summary_html(run_dir: Path, summary: dict | None, facts: dict[int, CycleFac
             + table(stage_rows, header=["stage", "time", "share", "per cycle"]) + "</div>")
 
 
+def _refinement_words(event: dict) -> str:
+    """One view's ``table_refine`` event in words: the tilt and depth scale error found, and whether applied."""
+    if not event.get("inliers"):
+        return "no table plane found, not refined"
+    found = f"tilt {event['tilt_deg']:.2f} deg, depth {100 * event['scale_error']:+.1f} %"
+    return found + (", corrected" if event.get("applied") else ", beyond the limits: NOT corrected")
+
+
 def _facts_table(f: CycleFacts) -> str:
     rejected = ", ".join(f"{n} {_words(r, REJECTION_WORDS)}" for r, n in f.rejected.most_common()) or "none"
     chosen = "none" if f.chosen is None else f"#{f.chosen}"
@@ -317,6 +328,9 @@ def _facts_table(f: CycleFacts) -> str:
         ("outcome", f"{f.outcome}: {_words(f.outcome, OUTCOME_WORDS)}"),
         ("width after lift", _mm(f.width_after_lift_m)),
     ]
+    if f.table_refine:
+        rows.append(("camera on the table", "; ".join(f"{view} {_refinement_words(e)}"
+                                                      for view, e in f.table_refine.items())))
     if f.fault:
         rows.append(("stopped because", f.fault))
     stages = table([(_words(k, STAGE_WORDS), format_seconds(v)) for k, v in f.stage_s.items()],
@@ -328,7 +342,9 @@ def _decimated_base_cloud(frame, box: Box | None, rng: np.random.Generator) -> N
     """(P, 3) base-frame points [m] of one saved view, cropped to ``box``, voxel-filtered, at most
     ``VIEW_MAX_POINTS``."""
     T_base_cam = frame["T_base_camera"]
-    points = cloud_from_depth(frame["depth_m"], frame["K"], box, T_base_cam)
+    # The depth as the app used it (``RunLog.save_frame``; runs before the table refinement have no scale).
+    depth_scale = float(frame["depth_scale"]) if "depth_scale" in frame else 1.0
+    points = cloud_from_depth(frame["depth_m"] / depth_scale, frame["K"], box, T_base_cam)
     if len(points) > VIEW_PRESAMPLE_POINTS:  # a random subset first: the voxel filter sorts every point
         points = points[rng.choice(len(points), VIEW_PRESAMPLE_POINTS, replace=False)]
     points = transform_points(T_base_cam, points)

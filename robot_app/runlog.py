@@ -96,11 +96,16 @@ class RunLog:
         return record
 
     def save_frame(self, cycle: int, view: str, color: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
-                   T_base_camera: np.ndarray) -> Path:
-        """Store one capture; returns its path (relative paths go into the events)."""
+                   T_base_camera: np.ndarray, T_base_camera_kinematic: np.ndarray | None = None,
+                   depth_scale: float = 1.0) -> Path:
+        """Store one capture as the sensor gave it, with the pose the app used (``T_base_camera``),
+        the one kinematics gave (default: the same) and the depth scale the app divided the depth
+        by (``robot_app.table_refine``); returns its path (relative paths go into the events)."""
         path = self.run_dir / "frames" / f"cycle_{cycle:03d}_{view}.npz"
+        kinematic = T_base_camera if T_base_camera_kinematic is None else T_base_camera_kinematic
         return atomic_write(path, lambda f: np.savez_compressed(
-            f, color=color, depth_m=depth_m.astype(np.float32), K=K, T_base_camera=T_base_camera))
+            f, color=color, depth_m=depth_m.astype(np.float32), K=K, T_base_camera=T_base_camera,
+            T_base_camera_kinematic=kinematic, depth_scale=np.float64(depth_scale)))
 
     def save_candidates(self, cycle: int, grasps: GraspSet) -> Path:
         path = self.run_dir / "candidates" / f"cycle_{cycle:03d}.npy"

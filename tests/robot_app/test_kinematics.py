@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from estimator.config import ConfigError
-from estimator.geometry import invert, make_transform, rot_x, rotation_angle
+from estimator.geometry import make_transform, rot_x, rotation_angle
 from robot_app.kinematics import RobotModel, read_T_flange_camera
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -141,17 +141,6 @@ def test_ik_result_is_deterministic_and_near_the_seed(model):
     assert a.success and b.success
     np.testing.assert_array_equal(a.q, b.q)
     assert np.max(np.abs(a.q - model.home_q)) < 0.5  # the seed's branch, no 2pi wraps
-
-
-def test_relative_camera_transform(model):
-    rng = np.random.default_rng(5)
-    q_ref, q_aux, q_b = random_q(model, rng, 3)
-    np.testing.assert_allclose(model.relative_camera_transform(q_ref, q_ref), np.eye(4), atol=1e-12)
-    T_ref_aux = model.relative_camera_transform(q_ref, q_aux)
-    T_aux_b = model.relative_camera_transform(q_aux, q_b)
-    np.testing.assert_allclose(T_ref_aux @ T_aux_b, model.relative_camera_transform(q_ref, q_b), atol=1e-12)
-    np.testing.assert_allclose(model.fk(q_ref, "camera") @ T_ref_aux, model.fk(q_aux, "camera"), atol=1e-12)
-    np.testing.assert_allclose(model.relative_camera_transform(q_aux, q_ref), invert(T_ref_aux), atol=1e-12)
 
 
 def test_straight_down_grasp_gives_tcp_z_down(model):

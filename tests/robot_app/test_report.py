@@ -13,7 +13,7 @@ import yaml
 
 from estimator.html_report import gl3d_bundle_path
 from robot_app.cli import main as cli_main
-from robot_app.report import VIEW_MAX_POINTS, main, write_report
+from robot_app.report import VIEW_MAX_POINTS, _decimated_base_cloud, main, write_report
 from robot_app.runlog import read_events
 from sim.scenes import Scene
 from tests.report_fixtures import TOO_WIDE_M
@@ -59,6 +59,10 @@ def test_each_cycle_shows_its_facts_captioned_views_and_depth_colour_bar(report_
     assert f"estimate time {estimate['estimate_s']:.2f} s " in cycle0
     assert (f"plan time {plan_s:.2f} s " if plan_s < 10 else "plan time ") in cycle0
     assert "outcome SUCCESS: picked" in cycle0
+    refined = {e["view"]: e for e in events if e["kind"] == "table_refine" and e["cycle"] == 0}
+    assert [refined[v]["applied"] for v in ("ref", "aux")] == [True, True]
+    assert (f"camera on the table ref tilt {refined['ref']['tilt_deg']:.2f} deg, depth "
+            f"{100 * refined['ref']['scale_error']:+.1f} %, corrected; aux tilt ") in cycle0
     assert "Reference view (looks down" in cycle0 and "2 candidates (yellow, best 30 drawn), chosen #1 (green)" \
         in cycle0
     assert "Auxiliary view" in cycle0 and "Reference depth in metres" in cycle0
@@ -210,3 +214,14 @@ def test_full_disk_while_the_cli_writes_the_report(tmp_path, monkeypatch, capsys
     assert "report.html" not in out and "declutter rate" in out  # the summary is still printed
     assert (run / "summary.json").exists() and not (run / "report.html").exists()
     assert not [p.name for p in run.iterdir() if p.name.startswith(".")]  # no temporary file left
+
+
+def test_the_3d_view_divides_the_depth_by_the_scale_the_app_found(report_run):
+    frame = dict(np.load(report_run / "frames" / "cycle_000_ref.npz"))
+    assert float(frame["depth_scale"]) == pytest.approx(1.0, abs=0.03)  # the app's correction, within its limit
+    plain = {**frame, "depth_scale": np.float64(1.0)}
+    scaled = {**frame, "depth_m": frame["depth_m"] * 1.02, "depth_scale": np.float64(1.02)}
+    old_log = {k: v for k, v in frame.items() if k != "depth_scale"}  # runs before the refinement
+    clouds = [_decimated_base_cloud(f, None, np.random.default_rng(0)) for f in (plain, scaled, old_log)]
+    np.testing.assert_allclose(clouds[1], clouds[0], atol=1e-6)
+    np.testing.assert_array_equal(clouds[2], clouds[0])
