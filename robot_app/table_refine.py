@@ -67,7 +67,7 @@ def _rotation_between(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray
 
 def refine_on_table(points_cam: NDArray, T_base_camera: NDArray, table_z_base_m: float, *,
                     max_tilt_deg: float, max_scale_error: float, distance_m: float = 0.004,
-                    iterations: int = 100, seed: int = 0) -> TableRefinement:
+                    iterations: int = 100, seed: int = 0, max_points: int = 20000) -> TableRefinement:
     """Level ``T_base_camera`` on the observed table and measure the depth scale (module docstring).
 
     Args:
@@ -78,9 +78,11 @@ def refine_on_table(points_cam: NDArray, T_base_camera: NDArray, table_z_base_m:
         max_tilt_deg, max_scale_error: the largest correction applied.
         distance_m: plane inlier distance [m].
         iterations, seed: RANSAC hypotheses and their seed.
+        max_points: the cloud is strided down to at most this many points first.
     """
     T = np.asarray(T_base_camera, dtype=np.float64)
     points_cam = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+    points_cam = points_cam[::max(1, -(-len(points_cam) // max_points))]  # a plane needs no more
     height_m = float(T[2, 3] - table_z_base_m)
     # Nothing lies below the table, but box tops above it are planes too: keep the points the
     # kinematic pose puts at most the largest applied scale error above the table.
