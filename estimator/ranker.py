@@ -243,16 +243,22 @@ def top1_rate(probability: NDArray, held: NDArray, group: NDArray) -> float:
 
 def train_ranker(features: RankerFeatures, held: NDArray, group: NDArray, *, config: RankerConfig,
                  val_groups: NDArray, epochs: int = 20, batch: int = 256, lr: float = 1e-3, seed: int = 0,
-                 progress=None) -> RankerTrainResult:
+                 init: GraspRanker | None = None, progress=None) -> RankerTrainResult:
     """Train on labelled candidates; ``group`` (N,) names each candidate's cycle, ``val_groups`` the
     cycles held out for validation.  Each batch is one random symmetry copy (:func:`flipped`) of
-    its candidates.  Returns the epoch with the best validation top-1 hold rate (the last one
-    without validation cycles).  Deterministic for a seed on CPU."""
+    its candidates.  ``init``: start from this ranker's weights (fine-tuning; its config must be
+    ``config``) instead of random ones; it is left unchanged.  Returns the epoch with the best
+    validation top-1 hold rate (the last one without validation cycles); with ``init`` and
+    validation cycles, ``init`` itself competes as epoch 0 (a history row without train loss).
+    Deterministic for a seed on CPU."""
     held = np.asarray(held, dtype=bool)
     group = np.asarray(group)
     val = np.isin(group, val_groups)
     train, y = features[~val], torch.from_numpy(held[~val].astype(np.float32))
     ranker = GraspRanker.create(config, seed)
+    if init is not None:
+        check(init.config == config, "init", f"has config {init.config}, training uses {config}")
+        ranker.net.load_state_dict(init.net.state_dict())
     net = ranker.net
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, epochs))
@@ -260,6 +266,24 @@ def train_ranker(features: RankerFeatures, held: NDArray, group: NDArray, *, con
     loss_fn = nn.BCEWithLogitsLoss()
     history: list[dict[str, float]] = []
     best, best_state = -1.0, None
+
+    def validated(row: dict[str, float]) -> dict[str, float]:
+        nonlocal best, best_state
+        if val.any():
+            p = ranker.probability_of(features[val])
+            eps = 1e-6
+            row["val_loss"] = float(-np.mean(np.where(held[val], np.log(p + eps), np.log(1 - p + eps))))
+            row["val_top1"] = top1_rate(p, held[val], group[val])
+        history.append(row)
+        if progress is not None:
+            progress(row)
+        if not val.any() or row["val_top1"] > best:
+            best = row.get("val_top1", best)
+            best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+        return row
+
+    if init is not None and val.any():
+        validated({"epoch": 0})
     for epoch in range(epochs):
         net.train()
         perm = rng.permutation(len(y))
@@ -275,17 +299,6 @@ def train_ranker(features: RankerFeatures, held: NDArray, group: NDArray, *, con
             opt.step()
             total, seen = total + float(loss.detach()) * len(k), seen + len(k)
         sched.step()
-        row = {"epoch": epoch + 1, "train_loss": total / max(seen, 1)}
-        if val.any():
-            p = ranker.probability_of(features[val])
-            eps = 1e-6
-            row["val_loss"] = float(-np.mean(np.where(held[val], np.log(p + eps), np.log(1 - p + eps))))
-            row["val_top1"] = top1_rate(p, held[val], group[val])
-        history.append(row)
-        if progress is not None:
-            progress(row)
-        if not val.any() or row["val_top1"] > best:
-            best = row.get("val_top1", best)
-            best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+        validated({"epoch": epoch + 1, "train_loss": total / max(seen, 1)})
     net.load_state_dict(best_state)
     return RankerTrainResult(GraspRanker(net.eval(), config), history)

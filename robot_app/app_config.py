@@ -79,7 +79,9 @@ class ObservationConfig:
             by its scale error, so that the table lies flat at the cell's table height.
         table_refine_max_tilt_deg, table_refine_max_scale_error: a larger correction is not
             applied but logged (``table_refine`` event, a warning): recalibrate the camera or check
-            the cell's ``table_origin_base_m``.
+            the cell's ``table_origin_base_m``.  A D435's depth scale is off by about 1 % (the
+            mock's noise: 1 % standard deviation per frame), so 5 % is beyond any plausible frame;
+            a table height 3 cm off at 0.6 m reads as 5 %.
     """
 
     ref_height_m: float = 0.6
@@ -92,7 +94,7 @@ class ObservationConfig:
     aux_choice_voxel_m: float = 0.01
     table_refine: bool = True
     table_refine_max_tilt_deg: float = 2.0
-    table_refine_max_scale_error: float = 0.03
+    table_refine_max_scale_error: float = 0.05
 
     def __post_init__(self) -> None:
         check(self.aux_choice in AUX_CHOICES, "aux_choice",

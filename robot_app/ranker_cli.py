@@ -2,6 +2,7 @@
 
     grasp-ranker collect --config configs/app/mock_demo.yaml --seeds 1000-1199 --objects seen --out data/ranker
     grasp-ranker train --data data/ranker --out checkpoints/grasp_ranker.pt [--epochs 20] [--val-fraction 0.15]
+                       [--init checkpoints/grasp_ranker.pt]   # fine-tune the shipped ranker instead
 
 ``collect`` runs the app on mock scenes (the config's estimator, noise and camera-mount error, the
 scene seed replaced, objects from ``--objects``) and, at every cycle, labels each candidate that
@@ -29,6 +30,7 @@ import numpy as np
 
 from estimator.config import ConfigError
 from estimator.io import atomic_write
+from estimator.model.checkpoint import CheckpointError
 from robot_app.app_config import AppConfig, load_app_config
 from robot_app.backends.registry import parse_mock
 from robot_app.clutter import CandidateView
@@ -129,6 +131,8 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--val-fraction", type=float, default=0.15, help="fraction of the seeds held out (default 0.15)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    t.add_argument("--init", type=Path, default=None,
+                   help="fine-tune: start from this ranker checkpoint's weights (e.g. after the app changed)")
     return parser
 
 
@@ -162,7 +166,7 @@ def _collect(args: argparse.Namespace) -> int:
 def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     import torch
 
-    from estimator.ranker import RankerConfig, train_ranker
+    from estimator.ranker import RankerConfig, load_ranker, train_ranker
 
     if not 0 <= args.val_fraction < 1:
         print(f"grasp-ranker: --val-fraction must be in [0, 1), got {args.val_fraction}", file=sys.stderr)
@@ -178,7 +182,8 @@ def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     features, held, group, seeds = load_collected(args.data)
-    config = RankerConfig()
+    init = load_ranker(args.init) if args.init is not None else None
+    config = RankerConfig() if init is None else init.config
     if features.grid.shape[1:] != (4, *config.shape):
         print(f"grasp-ranker: {' '.join(map(str, args.data))} hold grids of shape {features.grid.shape[1:]}, "
               f"the ranker expects {(4, *config.shape)}", file=sys.stderr)
@@ -190,18 +195,20 @@ def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
           f"{len(val_seeds)} seeds held out", flush=True)
 
     def progress(row: dict) -> None:
-        print("epoch {epoch:3d}  train loss {train_loss:.4f}".format(**row)
+        print("epoch {epoch:3d}  ".format(**row)
+              + ("train loss {train_loss:.4f}".format(**row) if "train_loss" in row else "(--init as it is)")
               + ("  val loss {val_loss:.4f}  val top-1 {val_top1:.3f}".format(**row) if "val_top1" in row else ""),
               flush=True)
 
     t0 = time.perf_counter()
     result = train_ranker(features, held, group, config=config, val_groups=val_groups, epochs=args.epochs,
-                          batch=args.batch, lr=args.lr, seed=args.seed, progress=progress)
+                          batch=args.batch, lr=args.lr, seed=args.seed, init=init, progress=progress)
     result.ranker.metadata.update({
         "command": " ".join(["grasp-ranker", *argv]), "data": [str(d) for d in args.data],
         "seeds": [min(seeds), max(seeds), len(seeds)], "val_seeds": val_seeds,
         "candidates": int(len(held)), "held_fraction": float(held.mean()), "epochs": args.epochs,
         "lr": args.lr, "batch": args.batch, "seed": args.seed, "wall_s": round(time.perf_counter() - t0, 1),
+        "init": None if args.init is None else str(args.init),
         "history": result.history,
     })
     result.ranker.save(args.out)
@@ -214,7 +221,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         return _collect(args) if args.command == "collect" else _train(args, argv)
-    except (ConfigError, ValueError, FileNotFoundError) as exc:
+    except (ConfigError, ValueError, FileNotFoundError, CheckpointError) as exc:
         print(f"grasp-ranker: {exc}", file=sys.stderr)
         return EXIT_USAGE
 

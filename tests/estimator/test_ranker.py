@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from estimator.config import ConfigError
 from estimator.grasp import GraspSet
 from estimator.model.checkpoint import CheckpointError
 from estimator.observed import ObservedSurface
@@ -112,6 +113,20 @@ def test_a_ranker_learns_which_candidates_hold_and_round_trips(tmp_path):
     loaded = load_ranker(path)
     assert loaded.config == SMALL
     np.testing.assert_allclose(loaded.probability_of(features), p, atol=1e-6)
+
+    # Fine-tuning starts from the given weights (epoch 0 is the start as it is), leaves it unchanged,
+    # and keeps the start when no epoch beats it.
+    start = {k: v.clone() for k, v in loaded.net.state_dict().items()}
+    tuned = train_ranker(features, ~held, group, config=SMALL, val_groups=np.arange(30, 40), epochs=1, lr=1e-4,
+                         init=loaded)
+    assert [r["epoch"] for r in tuned.history] == [0, 1] and "train_loss" not in tuned.history[0]
+    assert tuned.history[0]["val_top1"] == 0.0  # the flipped labels: the start picks the wrong one everywhere
+    assert all(torch.equal(v, start[k]) for k, v in loaded.net.state_dict().items())
+    assert tuned.history[1]["val_top1"] == 0.0  # one slow epoch does not undo it, so the start is kept
+    np.testing.assert_allclose(tuned.ranker.probability_of(features), p, atol=1e-6)
+    with pytest.raises(ConfigError, match="init"):
+        train_ranker(features, held, group, config=RankerConfig(voxel_m=0.01, width=8),
+                     val_groups=np.arange(30, 40), epochs=1, init=loaded)
 
 
 def test_bad_ranker_files_are_refused(tmp_path):

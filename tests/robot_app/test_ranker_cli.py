@@ -45,6 +45,14 @@ def test_collect_train_and_run_with_the_ranker(tmp_path, capsys):
     assert ranker.metadata["seeds"] == [5, 6, 2] and len(ranker.metadata["val_seeds"]) == 1
     assert ranker.metadata["command"] == f"grasp-ranker train --data {data} --out {out} --epochs 2 --val-fraction 0.5"
     assert [row["epoch"] for row in ranker.metadata["history"]] == [1, 2]
+    # Fine-tuning from it: its own validation first, the checkpoint says where it started.
+    tuned = tmp_path / "tuned.pt"
+    assert main(["train", "--data", str(data), "--out", str(tuned), "--epochs", "1", "--val-fraction", "0.5",
+                 "--init", str(out)]) == 0
+    assert "epoch   0  (--init as it is)  val loss" in capsys.readouterr().out
+    assert load_ranker(tuned).metadata["init"] == str(out)
+    assert main(["train", "--data", str(data), "--out", str(tuned), "--init", str(tmp_path / "none.pt")]) == 2
+    assert "none.pt" in capsys.readouterr().err
     # Several folders train as one; a seed in two of them is refused.
     more = tmp_path / "more"
     assert main(["collect", "--config", config, "--seeds", "7", "--objects", "seen", "--out", str(more)]) == 0
