@@ -1,8 +1,10 @@
 # `make demo`: clear 5 objects from a simulated table with the cross-view network fine-tuned on
 # top-down views and the model-free sampler together (`--estimator model_free` runs the sampler alone),
 # their candidates ordered by the learned grasp ranker.
-# The mock camera has RealSense-like depth noise and a camera mount that is 2 mm / 0.5 deg off
-# the configured one, as a real hand-eye calibration would be.
+# The mock camera has RealSense-like depth noise (a depth scale 1 % off per frame among it) and a
+# camera mount that is 2 mm / 0.5 deg off the configured one, as a real hand-eye calibration would
+# be; every capture is levelled on the table and its depth scale corrected (observation.table_refine,
+# on by default).
 robot_config: ../robot/cr5.yaml
 backend: mock
 estimator:
