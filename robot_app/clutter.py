@@ -318,9 +318,10 @@ class ClutterRemoval:
             self.log.event("table_refine", cycle=self._n.cycles, view=view, applied=fix.applied,
                            tilt_deg=fix.tilt_deg, scale_error=fix.scale_error, inliers=fix.inliers)
             if not fix.applied and fix.inliers:
-                log.warning("%s view: the table plane is tilted %.2f deg and %.1f %% farther than the calibration "
-                            "puts it (limits observation.table_refine_max_tilt_deg / _max_scale_error); not "
-                            "corrected: recalibrate the camera or check cell.table_origin_base_m",
+                log.warning("%s view: the table plane is tilted %.2f deg and its distance is %+.1f %% off from "
+                            "where the calibration puts it (limits observation.table_refine_max_tilt_deg / "
+                            "_max_scale_error); not corrected: recalibrate the camera or check "
+                            "cell.table_origin_base_m",
                             view, fix.tilt_deg, 100 * fix.scale_error)
         T_base_camera = T_kinematic if fix is None else fix.T_base_camera
         depth_scale = 1.0 if fix is None else fix.depth_scale
