@@ -267,7 +267,8 @@ def train_ranker(features: RankerFeatures, held: NDArray, group: NDArray, *, con
     history: list[dict[str, float]] = []
     best, best_state = -1.0, None
 
-    def validated(row: dict[str, float]) -> dict[str, float]:
+    def validated(row: dict[str, float]) -> None:
+        """Complete ``row`` with the validation numbers, record it, keep the weights if they are the best."""
         nonlocal best, best_state
         if val.any():
             p = ranker.probability_of(features[val])
@@ -280,7 +281,6 @@ def train_ranker(features: RankerFeatures, held: NDArray, group: NDArray, *, con
         if not val.any() or row["val_top1"] > best:
             best = row.get("val_top1", best)
             best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
-        return row
 
     if init is not None and val.any():
         validated({"epoch": 0})
