@@ -34,7 +34,11 @@ __all__ = [
 BOX_LEFT, BOX_RIGHT, BOX_PALM, BOX_CORRIDOR, BOX_INNER = range(5)
 BOX_NAMES = ("left_finger", "right_finger", "palm", "corridor", "inner")
 COLLISION_BOXES = (BOX_PALM, BOX_LEFT, BOX_RIGHT, BOX_CORRIDOR)  # the solid parts; palm first: it hits most often
-_CELL_M = 0.01  # points_in_boxes: box cell side (small cells = few candidate points per cell)
+# Box cell sides [m].  Counting sends every cell through a ball query: small cells, few candidate
+# points each.  The any-point test decides most cells by their nearest point alone, so fewer, larger
+# cells are cheaper (0.02 m: 2.6x faster than 0.01 m on the model-free sampler's grasps, same answers).
+_COUNT_CELL_M = 0.01
+_ANY_CELL_M = 0.02
 _MAX_CENTRES = 200_000  # points_in_boxes: cell centres per chunk (memory bound)
 
 
@@ -71,7 +75,7 @@ def gripper_boxes(gripper: GripperConfig, width: ArrayLike, depth: ArrayLike) ->
 
 @dataclass(frozen=True)
 class _Cells:
-    """k boxes of one kind split into C cells each (side <= ``_CELL_M``), for the ball queries."""
+    """k boxes of one kind split into C cells each (side <= the cell size asked for), for the ball queries."""
 
     centres: NDArray[np.float64]  # (k * C, 3) cell centres in the scene frame
     owner: NDArray[np.int64]  # (k * C,) box (grasp) index of each cell
@@ -82,10 +86,10 @@ class _Cells:
 
 
 def _box_cells(lo: NDArray[np.float64], hi: NDArray[np.float64], R: NDArray[np.float64],
-               t: NDArray[np.float64]) -> _Cells:
+               t: NDArray[np.float64], cell_m: float) -> _Cells:
     """Cells of k boxes (lo, hi (k, 3) in grasp frames R (k, 3, 3), t (k, 3))."""
     dims = hi - lo
-    ncell = np.maximum(np.ceil(dims.max(axis=0) / _CELL_M - 1e-9), 1).astype(np.int64)
+    ncell = np.maximum(np.ceil(dims.max(axis=0) / cell_m - 1e-9), 1).astype(np.int64)
     grid = np.stack(np.meshgrid(*(np.arange(k) for k in ncell), indexing="ij"), axis=-1).reshape(-1, 3)
     size = dims / ncell
     centre_g = lo[:, None, :] + (grid[None] + 0.5) * size[:, None, :]
@@ -120,11 +124,12 @@ def _cell_hits(
     return g[inside]
 
 
-def _chunks(todo: NDArray[np.int64], lo: NDArray[np.float64], hi: NDArray[np.float64]) -> list[NDArray[np.int64]]:
+def _chunks(todo: NDArray[np.int64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+            cell_m: float) -> list[NDArray[np.int64]]:
     """Split box indices so each chunk has at most ~``_MAX_CENTRES`` cells (memory bound)."""
     if len(todo) == 0:
         return []
-    cells = int(np.prod(np.maximum(np.ceil((hi[todo] - lo[todo]).max(axis=0) / _CELL_M - 1e-9), 1)))
+    cells = int(np.prod(np.maximum(np.ceil((hi[todo] - lo[todo]).max(axis=0) / cell_m - 1e-9), 1)))
     step = max(1, _MAX_CENTRES // cells)
     return [todo[i:i + step] for i in range(0, len(todo), step)]
 
@@ -145,7 +150,7 @@ def points_in_boxes(
         tree: a ``cKDTree`` of ``points`` to reuse (built if None).
 
     The test is graspnetAPI's: q = R^T (p - t) strictly between lo and hi.  To avoid N x M work,
-    each box is split into cells of side at most ``_CELL_M``, candidate points come from a dual-tree
+    each box is split into cells of side at most ``_COUNT_CELL_M``, candidate points come from a dual-tree
     ball query around the cell centres, and a point counts for the one cell that contains it.
     """
     n, nb = boxes.shape[:2]
@@ -155,8 +160,8 @@ def points_in_boxes(
     tree = cKDTree(points) if tree is None else tree
     for b in range(nb):
         lo, hi = boxes[:, b, 0], boxes[:, b, 1]
-        for idx in _chunks(np.flatnonzero(np.all(hi > lo, axis=1)), lo, hi):
-            cells = _box_cells(lo[idx], hi[idx], R[idx], t[idx])
+        for idx in _chunks(np.flatnonzero(np.all(hi > lo, axis=1)), lo, hi, _COUNT_CELL_M):
+            cells = _box_cells(lo[idx], hi[idx], R[idx], t[idx], _COUNT_CELL_M)
             hits = _cell_hits(tree, points, cells, None, R[idx], t[idx], lo[idx], hi[idx], unique=True)
             counts[idx, b] += np.bincount(hits, minlength=len(idx))
     return counts
@@ -182,9 +187,9 @@ def any_point_in_boxes(
     tree = cKDTree(points) if tree is None else tree
     for b in range(nb):
         lo, hi = boxes[:, b, 0], boxes[:, b, 1]
-        for idx in _chunks(np.flatnonzero(np.all(hi > lo, axis=1) & ~hit), lo, hi):
+        for idx in _chunks(np.flatnonzero(np.all(hi > lo, axis=1) & ~hit), lo, hi, _ANY_CELL_M):
             Rk, tk, lok, hik = R[idx], t[idx], lo[idx], hi[idx]
-            cells = _box_cells(lok, hik, Rk, tk)
+            cells = _box_cells(lok, hik, Rk, tk, _ANY_CELL_M)
             dist, nearest = tree.query(cells.centres, distance_upper_bound=cells.radius, workers=-1)
             near = np.flatnonzero(np.isfinite(dist))
             g = cells.owner[near]

@@ -40,7 +40,7 @@ from estimator.boxes import (
 from estimator.config import check
 from estimator.grasp import GraspSet
 from estimator.gripper import GripperConfig
-from estimator.observed import ObservedSurface, views_in_ref
+from estimator.observed import oriented_normals, views_in_ref
 from estimator.pointcloud import fit_table_plane, voxel_first_indices
 
 __all__ = ["ModelFreeConfig", "ModelFreeEstimator"]
@@ -146,11 +146,10 @@ class ModelFreeEstimator:
         candidates = np.flatnonzero(~table)
         if len(candidates) < 2:
             return GraspSet.empty()
-        tree = cKDTree(points)
-        contacts = self._contact_pairs(points, normals, candidates, up, tree, rng)
+        contacts = self._contact_pairs(points, normals, candidates, up, rng)
         if len(contacts[0]) == 0:
             return GraspSet.empty()
-        return self._grasps(points, tree, up, table_offset, *contacts)
+        return self._grasps(points, up, table_offset, *contacts)
 
     def _fuse(self, views: list[tuple[NDArray, NDArray]]):
         """Fused, voxel-downsampled points (first point per voxel), their normals, the table mask and
@@ -160,16 +159,21 @@ class ModelFreeEstimator:
         T_ref_aux (calibration, robot accuracy) would otherwise blend two offset copies of a surface.
         The table plane reported is the reference view's (the grasps are in its frame).
         """
+        cfg = self.config
         pts, nrm, tab = [], [], []
         plane = None
         for cloud, eye in views:
-            view = ObservedSurface.from_views([(cloud, eye)], self.config.voxel_m, self.config.normal_neighbours)
-            if len(view.points) == 0:
+            p = cloud[voxel_first_indices(cloud, cfg.voxel_m)]
+            if len(p) < cfg.normal_neighbours:
                 continue
-            mask, up, offset = self._table(view.points)
+            mask, up, offset = self._table(p)
             plane = plane or ((up, offset) if offset is not None else None)
-            pts.append(view.points)
-            nrm.append(view.normals)
+            # Contacts are never on the table: its points get the plane's normal, and the costly PCA
+            # runs for the others only.
+            normals = oriented_normals(p, np.broadcast_to(eye, p.shape), cfg.normal_neighbours, where=~mask)
+            normals[mask] = up
+            pts.append(p)
+            nrm.append(normals)
             tab.append(mask)
         if not pts:
             return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=bool), np.array([0.0, 0.0, -1.0]), None
@@ -188,7 +192,7 @@ class ModelFreeEstimator:
             return np.zeros(len(points), dtype=bool), np.array([0.0, 0.0, -1.0]), None
         return plane
 
-    def _contact_pairs(self, points, normals, candidates, up, tree, rng):
+    def _contact_pairs(self, points, normals, candidates, up, rng):
         """Contact pairs (p0, n0, p1, n1 each (M, 3), observed (M,) bool, strip (M,) bool).
 
         From each seed contact, the closing line runs along its inward normal.  An *observed* pair
@@ -202,14 +206,15 @@ class ModelFreeEstimator:
         r = cfg.line_radius_m
         seeds = rng.choice(candidates, size=min(cfg.num_contacts, len(candidates)), replace=False)
         max_w = self.gripper.max_width_m - cfg.width_margin_m
-        is_candidate = np.zeros(len(points), dtype=bool)
-        is_candidate[candidates] = True
+        # Contacts are searched among the candidates only: a tree of them alone (the table is most of
+        # the cloud) makes every ball query below several times cheaper.
+        near_to = _Searchable(cKDTree(points[candidates]), candidates)
         u = -normals[seeds]  # closing directions from contact 0 into the object
         # Candidate points within line_radius_m of each seed's closing line, min_width_m..max_w along
         # it: balls of radius r * sqrt(1.25) every r along the line cover that cylinder.
         along = np.arange(cfg.min_width_m, max_w + r, r)
         centres = points[seeds][:, None, :] + along[None, :, None] * u[:, None, :]
-        owner, near = _pairs_within(tree, centres, np.sqrt(1.25) * r, is_candidate)
+        owner, near = _pairs_within(near_to, centres, np.sqrt(1.25) * r)
         d = points[near] - points[seeds][owner]
         s = _rowdot(d, u[owner])
         perp = np.linalg.norm(d - s[:, None] * u[owner], axis=1)
@@ -218,7 +223,7 @@ class ModelFreeEstimator:
         # The nearest opposing surface along the line: the far side of the part the seed is on.
         first = _first_per_group(owner[ok], s[ok], len(seeds))
         far = np.where(first >= 0, near[ok][np.maximum(first, 0)] if ok.any() else -1, -1)
-        extent, u_side = self._inferred_extent(points, seeds, u, normals[seeds], up, tree, is_candidate, far >= 0)
+        extent, u_side = self._inferred_extent(points, seeds, u, normals[seeds], up, near_to, far >= 0)
         rows = np.flatnonzero((far >= 0) | np.isfinite(extent))
         is_obs = far[rows] >= 0
         p0, n0 = points[seeds[rows]], normals[seeds[rows]]
@@ -226,12 +231,12 @@ class ModelFreeEstimator:
                       p0 + np.nan_to_num(extent[rows], posinf=0.0)[:, None] * u_side[rows])
         n1 = np.where(is_obs[:, None], normals[np.maximum(far[rows], 0)], u_side[rows])
         top = seeds[normals[seeds] @ up >= np.cos(np.deg2rad(cfg.max_strip_tilt_deg))][: cfg.strip_seeds]
-        s0, s1, e = self._strip_pairs(points, top, up, tree, is_candidate)
+        s0, s1, e = self._strip_pairs(points, top, up, near_to)
         return (np.concatenate([p0, s0]), np.concatenate([n0, -e]), np.concatenate([p1, s1]),
                 np.concatenate([n1, e]), np.concatenate([is_obs, np.zeros(len(e), dtype=bool)]),
                 np.concatenate([np.zeros(len(rows), dtype=bool), np.ones(len(e), dtype=bool)]))
 
-    def _strip_pairs(self, points, seeds, up, tree, is_candidate):
+    def _strip_pairs(self, points, seeds, up, near_to):
         """Pairs across thin parts lying flat: (p0 (S', 3), p1 (S', 3), closing direction e (S', 3)).
 
         Around each top-face seed, the candidate points within ``strip_radius_m`` give the part's
@@ -246,7 +251,7 @@ class ModelFreeEstimator:
         r, radius = cfg.line_radius_m, cfg.strip_radius_m
         max_w = self.gripper.max_width_m - cfg.width_margin_m
         empty = np.zeros((0, 3))
-        owner, near = _pairs_within(tree, points[seeds][:, None, :], radius, is_candidate)
+        owner, near = _pairs_within(near_to, points[seeds][:, None, :], radius)
         if len(owner) == 0:
             return empty, empty, empty
         d = points[near] - points[seeds][owner]
@@ -279,7 +284,7 @@ class ModelFreeEstimator:
         p, e = points[seeds[ok]], e[ok]
         return p - minus[ok][:, None] * e, p + plus[ok][:, None] * e, e
 
-    def _inferred_extent(self, points, seeds, u, seed_normals, up, tree, is_candidate, has_pair):
+    def _inferred_extent(self, points, seeds, u, seed_normals, up, near_to, has_pair):
         """Per seed, the inferred contact distance along the horizontal closing line (inf where none)
         and that line's direction (S, 3).
 
@@ -295,11 +300,14 @@ class ModelFreeEstimator:
         u_side = u - (u @ up)[:, None] * up
         side = np.flatnonzero(~has_pair & (np.abs(seed_normals @ up) <= np.sin(np.deg2rad(cfg.max_side_tilt_deg))))
         u_side[side] /= np.linalg.norm(u_side[side], axis=1, keepdims=True)
-        # Balls of radius r * sqrt(3) on a 2r grid in the band's mid-plane cover the band.
-        a, b = np.meshgrid(np.arange(r, max_w + 2 * r, 2 * r), np.arange(0.0, max_w + 2 * r, 2 * r), indexing="ij")
+        # Balls on a grid of cells of side 2h in the band's mid-plane, each reaching the corners of its
+        # cell's part of the band (radius sqrt(2 h^2 + r^2)), cover the band.  h = 2r: fewer, larger balls
+        # are cheaper than many that just cover it (the tree of ball centres is the costly part).
+        h = 2 * r
+        a, b = np.meshgrid(np.arange(h, max_w + 2 * h, 2 * h), np.arange(h - r, max_w + 2 * h, 2 * h), indexing="ij")
         grid = a.reshape(-1, 1, 1) * u_side[side][None] + b.reshape(-1, 1, 1) * up  # (G, S', 3)
         centres = points[seeds[side]][:, None, :] + grid.transpose(1, 0, 2)
-        local, near = _pairs_within(tree, centres, np.sqrt(3.0) * r, is_candidate)
+        local, near = _pairs_within(near_to, centres, np.sqrt(2 * h**2 + r**2))
         owner = side[local]
         d = points[near] - points[seeds][owner]
         uh = u_side[owner]
@@ -314,8 +322,9 @@ class ModelFreeEstimator:
         extent[valid] = value[valid]
         return extent, u_side
 
-    def _grasps(self, points, tree, up, table_offset, p0, n0, p1, n1, observed, strip) -> GraspSet:
+    def _grasps(self, points, up, table_offset, p0, n0, p1, n1, observed, strip) -> GraspSet:
         cfg, g = self.config, self.gripper
+        tree = cKDTree(points)  # every observed point is an obstacle, the table's too
         # Rank the pairs by their friction need first: the approach does not change it, and the
         # collision test of every approach and depth is the expensive part.
         mu, _ = force_closure_mu(FingerContacts(
@@ -389,19 +398,28 @@ def _rowdot(a: NDArray, b: NDArray) -> NDArray[np.float64]:
     return np.einsum("ij,ij->i", a, b)
 
 
-def _pairs_within(tree: cKDTree, centres: NDArray, radius: float,
-                  keep: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """(owner, point) index pairs, each once, of the ``tree`` points within ``radius`` of any of the
-    (S, K, 3) ``centres`` of owner s, restricted to the points where ``keep`` is true; grouped by
-    owner, points ascending."""
+@dataclass(frozen=True)
+class _Searchable:
+    """The cloud points a search may return: a tree of ``points[index]`` and ``index`` (ascending)."""
+
+    tree: cKDTree
+    index: NDArray[np.int64]
+
+
+def _pairs_within(searchable: _Searchable, centres: NDArray,
+                  radius: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(owner, point) index pairs, each once, of the searchable cloud points within ``radius`` of any
+    of the (S, K, 3) ``centres`` of owner s; grouped by owner, points ascending (cloud indices)."""
     S, K = centres.shape[:2]
     if S == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    hits = cKDTree(centres.reshape(-1, 3)).sparse_distance_matrix(tree, radius, output_type="ndarray")
-    owner, point = hits["i"].astype(np.int64) // K, hits["j"].astype(np.int64)
-    mine = keep[point]
-    key = np.unique(owner[mine] * len(keep) + point[mine])
-    return key // len(keep), key % len(keep)
+    hits = cKDTree(centres.reshape(-1, 3)).sparse_distance_matrix(searchable.tree, radius, output_type="ndarray")
+    n = len(searchable.index)
+    key = np.sort(hits["i"].astype(np.int64) // K * n + hits["j"].astype(np.int64))
+    first = np.ones(len(key), dtype=bool)
+    first[1:] = key[1:] != key[:-1]
+    key = key[first]  # np.unique(key), ~8x faster on these
+    return key // n, searchable.index[key % n]
 
 
 def _run_extent(owner: NDArray[np.int64], along: NDArray, n: int, max_gap: float) -> NDArray[np.float64]:

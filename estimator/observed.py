@@ -35,13 +35,32 @@ from estimator.pointcloud import voxel_first_indices
 __all__ = ["ObservedSurface", "observed_contact_mu", "oriented_normals", "views_in_ref"]
 
 
-def oriented_normals(points: NDArray, viewpoints: NDArray, neighbours: int) -> NDArray[np.float64]:
-    """Unit normals (N, 3) from PCA over ``neighbours`` points, flipped toward each point's viewpoint (N, 3)."""
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
+def oriented_normals(points: NDArray, viewpoints: NDArray, neighbours: int,
+                     where: NDArray[np.bool_] | None = None) -> NDArray[np.float64]:
+    """Unit normals (N, 3) from PCA over ``neighbours`` points, flipped toward each point's viewpoint (N, 3).
+
+    ``where`` (N,) bool: only these points' normals are wanted (NaN elsewhere); they are the same as
+    without it, since the estimate runs on these points and their neighbours, at a fraction of the
+    cost when few are wanted.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    normals = np.full(points.shape, np.nan)
+    subset = np.arange(len(points))
+    if where is not None:
+        if not where.any():
+            return normals
+        _, nearest = cKDTree(points).query(points[where], min(neighbours, len(points)))
+        needed = np.zeros(len(points), dtype=bool)
+        needed[nearest] = True
+        subset = np.flatnonzero(needed)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[subset]))
     pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(neighbours))
-    normals = np.asarray(pcd.normals)
-    flip = np.einsum("ij,ij->i", normals, viewpoints - points) < 0
-    normals[flip] *= -1.0
+    found = np.asarray(pcd.normals)
+    flip = np.einsum("ij,ij->i", found, viewpoints[subset] - points[subset]) < 0
+    found[flip] *= -1.0
+    normals[subset] = found
+    if where is not None:
+        normals[~where] = np.nan
     return normals
 
 

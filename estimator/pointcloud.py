@@ -88,8 +88,9 @@ def _voxel_keys(points: NDArray, voxel_m: float) -> NDArray[np.int64]:
     """(N,) one int64 per voxel of side ``voxel_m`` of ``points`` (N >= 1, 3), ordered as the voxels'
     (x, y, z) indices: a 1-D ``np.unique`` is ~10x faster than ``axis=0`` on rows."""
     cells = np.floor(points / voxel_m).astype(np.int64)
-    cells -= cells.min(axis=0)
-    extent = cells.max(axis=0) + 1
+    # column by column: numpy reduces an (N, 3) array along axis 0 ~10x slower
+    cells -= [cells[:, i].min() for i in range(3)]
+    extent = [cells[:, i].max() + 1 for i in range(3)]
     return (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
 
 

@@ -184,6 +184,13 @@ def test_points_in_boxes_matches_brute_force(monkeypatch):
     brute_few = np.all((local[:, None, :60] > lo[:, :, None]) & (local[:, None, :60] < hi[:, :, None]), axis=-1)
     assert hit.tolist() == brute_few.any(axis=(1, 2)).tolist()
     assert 10 < hit.sum() < n - 10
+    # one box at a time, denser: cells whose nearest point lies outside the box (the ball-query path)
+    some = local[:, :400]
+    for b in range(boxes.shape[1]):
+        inside = np.all((some > lo[:, b, None]) & (some < hi[:, b, None]), axis=-1)
+        hit = any_point_in_boxes(points[:400], R, t, boxes[:, [b]])
+        assert hit.tolist() == inside.any(axis=1).tolist()
+        assert 0 < hit.sum() < n
 
 
 def test_points_on_internal_cell_faces_count_once():

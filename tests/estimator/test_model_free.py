@@ -143,7 +143,7 @@ def test_contact_search_finds_what_a_per_seed_search_finds(scene):
     views = [(ref, np.zeros(3)), (transform_points(T_ref_aux, aux), T_ref_aux[:3, 3])]
     points, normals, table, up, _ = est._fuse(views)
     candidates, tree = np.flatnonzero(~table), cKDTree(points)
-    p0, _, p1, _, observed, strip = est._contact_pairs(points, normals, candidates, up, tree,
+    p0, _, p1, _, observed, strip = est._contact_pairs(points, normals, candidates, up,
                                                        np.random.default_rng(0))
     q0, q1, q_observed = _contact_pairs_one_seed_at_a_time(est, points, normals, candidates, up, tree,
                                                            np.random.default_rng(0))

@@ -33,6 +33,18 @@ def test_normals_point_toward_the_camera_that_saw_the_points():
         np.testing.assert_allclose(n[:, 0], sign, atol=1e-6)
 
 
+def test_normals_of_some_points_are_those_of_the_whole_cloud():
+    rng = np.random.default_rng(4)
+    table = np.column_stack([rng.uniform(-0.1, 0.1, (3000, 2)), rng.normal(0.0, 2e-4, 3000)])
+    cloud = np.concatenate([table, _face(0.02, rng), _top(rng)])
+    eye = np.broadcast_to(np.array([0.3, 0.0, 0.5]), cloud.shape)
+    wanted = cloud[:, 2] > 0.003  # the block, not the table it stands on
+    some = oriented_normals(cloud, eye, 16, where=wanted)
+    np.testing.assert_array_equal(some[wanted], oriented_normals(cloud, eye, 16)[wanted])
+    assert np.isnan(some[~wanted]).all()
+    assert np.isnan(oriented_normals(cloud, eye, 16, where=np.zeros(len(cloud), dtype=bool))).all()
+
+
 def test_opposing_observed_faces_need_the_least_friction():
     rng = np.random.default_rng(1)
     # two cameras, one on each side, see the two side faces; a third sees the top
