@@ -41,7 +41,7 @@ from estimator.config import check
 from estimator.grasp import GraspSet
 from estimator.gripper import GripperConfig
 from estimator.observed import oriented_normals, views_in_ref
-from estimator.pointcloud import fit_table_plane, voxel_first_indices
+from estimator.pointcloud import ball_pairs, fit_table_plane, voxel_first_indices
 
 __all__ = ["ModelFreeConfig", "ModelFreeEstimator"]
 
@@ -410,16 +410,8 @@ def _pairs_within(searchable: _Searchable, centres: NDArray,
                   radius: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """(owner, point) index pairs, each once, of the searchable cloud points within ``radius`` of any
     of the (S, K, 3) ``centres`` of owner s; grouped by owner, points ascending (cloud indices)."""
-    S, K = centres.shape[:2]
-    if S == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    hits = cKDTree(centres.reshape(-1, 3)).sparse_distance_matrix(searchable.tree, radius, output_type="ndarray")
-    n = len(searchable.index)
-    key = np.sort(hits["i"].astype(np.int64) // K * n + hits["j"].astype(np.int64))
-    first = np.ones(len(key), dtype=bool)
-    first[1:] = key[1:] != key[:-1]
-    key = key[first]  # np.unique(key), ~8x faster on these
-    return key // n, searchable.index[key % n]
+    owner, point = ball_pairs(centres.reshape(-1, 3), searchable.tree, radius, group=centres.shape[1])
+    return owner, searchable.index[point]
 
 
 def _run_extent(owner: NDArray[np.int64], along: NDArray, n: int, max_gap: float) -> NDArray[np.float64]:

@@ -7,11 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
 from estimator.cell import Box
 
-__all__ = ["cloud_from_depth", "depth_image_points", "fit_table_plane", "sample_indices", "sample_points",
-           "voxel_downsample", "voxel_first_indices"]
+__all__ = ["ball_pairs", "cloud_from_depth", "depth_image_points", "fit_table_plane", "sample_indices",
+           "sample_points", "voxel_downsample", "voxel_first_indices"]
 
 
 def _intrinsics(K: ArrayLike) -> NDArray[np.float64]:
@@ -154,3 +155,21 @@ def fit_table_plane(points: NDArray, distance_m: float, iterations: int, seed: i
     if up @ -centre < 0:  # the camera (origin) is above the table
         up = -up
     return np.abs((points - centre) @ up) < distance_m, up, -float(centre @ up)
+
+
+def ball_pairs(centres: NDArray, tree: cKDTree, radius: float,
+               group: int = 1) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(owner, point) index pairs, each once, of the ``tree`` points within ``radius`` of any of the
+    (M, 3) ``centres``; centre c belongs to owner c // ``group`` (runs of ``group`` centres share one).
+    Sorted by owner, then point: the order of ``tree.query_ball_point(centres, radius)``'s lists for
+    ``group`` 1, without building them (a Python list per centre costs ~10x more on 10^5 pairs)."""
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    if len(centres) == 0 or tree.n == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    hits = cKDTree(centres).sparse_distance_matrix(tree, radius, output_type="ndarray")
+    n = tree.n
+    key = np.sort(hits["i"].astype(np.int64) // group * n + hits["j"].astype(np.int64))
+    first = np.ones(len(key), dtype=bool)
+    first[1:] = key[1:] != key[:-1]
+    key = key[first]  # np.unique(key), ~8x faster on these
+    return key // n, key % n

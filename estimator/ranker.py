@@ -36,6 +36,7 @@ from estimator.grasp import GraspSet
 from estimator.io import atomic_write
 from estimator.model.checkpoint import CheckpointError, check_finite, load_weights, read_payload
 from estimator.observed import ObservedSurface, observed_contact_mu
+from estimator.pointcloud import ball_pairs
 
 __all__ = ["RANKER_FORMAT", "GraspRanker", "RankerConfig", "RankerFeatures", "RankerNet", "RankerTrainResult",
            "candidate_features", "flipped", "load_ranker", "symmetric_views", "top1_rate", "train_ranker"]
@@ -109,9 +110,9 @@ def candidate_features(surface: ObservedSurface, grasps: GraspSet, config: Ranke
     if n and len(surface.points):
         lo = np.array([config.x_range_m[0], -config.y_half_m, -config.z_half_m])
         hi = np.array([config.x_range_m[1], config.y_half_m, config.z_half_m])
-        near = cKDTree(surface.points).query_ball_point(tip, float(np.linalg.norm(np.maximum(-lo, hi))))
-        owner = np.repeat(np.arange(n), [len(k) for k in near])
-        point = np.fromiter((j for k in near for j in k), dtype=np.int64, count=len(owner))
+        # the points within the grid's circumscribed ball (centre (lo + hi) / 2 in the grasp frame)
+        centre = tip + np.einsum("nij,j->ni", R, 0.5 * (lo + hi))
+        owner, point = ball_pairs(centre, cKDTree(surface.points), 0.5 * float(np.linalg.norm(hi - lo)))
         # Grasp-frame coordinates and normals: the rows of R^T applied to each point.
         q = np.einsum("nji,nj->ni", R[owner], surface.points[point] - tip[owner])
         m = np.einsum("nji,nj->ni", R[owner], surface.normals[point])

@@ -41,3 +41,24 @@ def test_no_dominant_plane_is_none():
     sphere = rng.normal(size=(5000, 3))
     sphere = 0.1 * sphere / np.linalg.norm(sphere, axis=1, keepdims=True) + np.array([0.0, 0.0, 0.5])
     assert fit_table_plane(sphere, 0.005, 200, seed=0) is None
+
+
+def test_ball_pairs_are_the_ball_queries_pairs_in_their_order():
+    from scipy.spatial import cKDTree
+
+    from estimator.pointcloud import ball_pairs
+
+    rng = np.random.default_rng(5)
+    tree = cKDTree(rng.uniform(0.0, 1.0, (2000, 3)))
+    centres = rng.uniform(0.0, 1.0, (60, 3))
+    owner, point = ball_pairs(centres, tree, 0.1)
+    lists = tree.query_ball_point(centres, 0.1)
+    assert owner.tolist() == [c for c, near in enumerate(lists) for _ in near]
+    assert point.tolist() == [j for near in lists for j in sorted(near)]
+    assert len(point) > 100
+    # runs of three centres share an owner: each point once per owner
+    owner3, point3 = ball_pairs(centres, tree, 0.1, group=3)
+    expected = [(g, j) for g in range(20) for j in sorted(set().union(*lists[3 * g:3 * g + 3]))]
+    assert list(zip(owner3.tolist(), point3.tolist())) == expected
+    assert len(expected) < len(point)  # the test exercised shared points
+    assert [len(a) for a in ball_pairs(np.zeros((0, 3)), tree, 0.1)] == [0, 0]
