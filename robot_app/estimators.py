@@ -22,8 +22,10 @@ class HybridEstimator:
     what the mock would hold, ``cpu_small_topdown.pt`` reaches 61 % of the objects of seeds 10-29 and
     the sampler 62 %, both together 71 %.  Both run at once, in two threads (torch and most of the
     sampler's numpy work release the GIL), each with one thread in the native pools below it (OpenBLAS,
-    and the OpenMP that torch runs on): nested pools oversubscribe the cores and spin.  On 12 recorded mock
-    cycles on 2 cores that took the hybrid from 0.55-0.60 to 0.44-0.47 s per call.
+    and the OpenMP that torch runs on): nested pools oversubscribe the cores and spin.  On 17 recorded mock
+    cycles on 2 cores each part takes about 0.28 s alone on one core and the hybrid 0.41-0.42 s per call;
+    the sampler in a worker process instead (its own GIL) took 0.47-0.49 s: the two cores do not run two
+    such jobs at twice the speed, and the clouds cost a copy each way.
     """
 
     def __init__(self, first: GraspPredictor, second: GraspPredictor) -> None:
