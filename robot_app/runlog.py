@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from estimator.grasp import GraspSet
-from estimator.io import atomic_write, atomic_write_text
+from estimator.io import atomic_write, atomic_write_text, savez_fast
 
 __all__ = ["RunLog", "read_events"]
 
@@ -103,7 +103,7 @@ class RunLog:
         by (``robot_app.table_refine``); returns its path (relative paths go into the events)."""
         path = self.run_dir / "frames" / f"cycle_{cycle:03d}_{view}.npz"
         kinematic = T_base_camera if T_base_camera_kinematic is None else T_base_camera_kinematic
-        return atomic_write(path, lambda f: np.savez_compressed(
+        return atomic_write(path, lambda f: savez_fast(
             f, color=color, depth_m=depth_m.astype(np.float32), K=K, T_base_camera=T_base_camera,
             T_base_camera_kinematic=kinematic, depth_scale=np.float64(depth_scale)))
 

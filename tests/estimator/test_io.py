@@ -14,7 +14,7 @@ import pytest
 import torch
 
 import estimator.io as eio
-from estimator.io import atomic_write, temp_writer_pid
+from estimator.io import atomic_write, savez_fast, temp_writer_pid
 
 
 @contextlib.contextmanager
@@ -124,3 +124,16 @@ def test_run_log_calibration_checkpoint_and_datagen_all_sync_through_it(tmp_path
     folders = [p for p in synced if not Path(p.removesuffix(" (deleted)")).name.startswith(".")]
     for folder in (tmp_path / "run", tmp_path / "run" / "frames", tmp_path / "cal", tmp_path / "data"):
         assert str(folder) in folders, folder
+
+
+def test_savez_fast_is_an_npz_that_np_load_reads_back_exactly(tmp_path):
+    rng = np.random.default_rng(0)
+    arrays = {"color": rng.integers(0, 255, (48, 64, 3), dtype=np.uint8),
+              "depth_m": np.full((48, 64), 0.6, np.float32), "scale": np.float64(1.01)}
+    path = atomic_write(tmp_path / "frame.npz", lambda f: savez_fast(f, **arrays))
+    with np.load(path) as back:
+        assert sorted(back.files) == sorted(arrays)
+        for name, value in arrays.items():
+            assert back[name].dtype == np.asarray(value).dtype
+            np.testing.assert_array_equal(back[name], value)
+    assert path.stat().st_size < arrays["color"].nbytes + arrays["depth_m"].nbytes  # compressed
