@@ -3,8 +3,9 @@
 It sees only what the cameras saw, never a simulator's meshes:
 
 1. fuse the clouds in the reference frame (the aux cloud moved with ``T_ref_aux``), voxel-downsample;
-2. estimate normals from the points (PCA over neighbours), each oriented toward the camera that saw
-   the point; find the dominant plane (the table) with RANSAC: its points are obstacles, never contacts;
+2. find the dominant plane (the table) with RANSAC: its points are obstacles, never contacts, and
+   take its normal; estimate the other points' normals from the points (PCA over neighbours), each
+   oriented toward the camera that saw the point;
 3. sample contact points; from each, search the cloud along the inward normal for an opposing
    surface point within the gripper's opening; the pair gives the closing axis and the width.
    Side faces seen from one side get their far contact inferred where the visible top ends; thin

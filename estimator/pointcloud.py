@@ -1,4 +1,4 @@
-"""Point-cloud helpers shared by the estimators and the robot app (numpy only, no torch).
+"""Point-cloud helpers shared by the estimators and the robot app (numpy and scipy, no torch).
 
 Clouds are (N, 3) float arrays [m] in the frame their producer states.
 """
