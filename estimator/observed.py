@@ -46,7 +46,7 @@ def oriented_normals(points: NDArray, viewpoints: NDArray, neighbours: int,
     points = np.asarray(points, dtype=np.float64)
     normals = np.full(points.shape, np.nan)
     subset = np.arange(len(points))
-    if where is not None:
+    if where is not None and not where.all():
         if not where.any():
             return normals
         _, nearest = cKDTree(points).query(points[where], min(neighbours, len(points)))

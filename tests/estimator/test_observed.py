@@ -43,6 +43,8 @@ def test_normals_of_some_points_are_those_of_the_whole_cloud():
     np.testing.assert_array_equal(some[wanted], oriented_normals(cloud, eye, 16)[wanted])
     assert np.isnan(some[~wanted]).all()
     assert np.isnan(oriented_normals(cloud, eye, 16, where=np.zeros(len(cloud), dtype=bool))).all()
+    np.testing.assert_array_equal(oriented_normals(cloud, eye, 16, where=np.ones(len(cloud), dtype=bool)),
+                                  oriented_normals(cloud, eye, 16))
 
 
 def test_opposing_observed_faces_need_the_least_friction():
