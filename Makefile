@@ -64,6 +64,7 @@ bench: setup
 	$(PY) benchmarks/estimator.py --runs 5
 	$(PY) benchmarks/data.py --cpu-shards 1 --workers 2
 	$(PY) benchmarks/app.py --seeds 0-9
+	$(PY) benchmarks/candidates.py
 
 # Issue 17's clutter-removal benchmark on the MuJoCo mock (clutter-bench --help; --full: 100 rounds x 5 seeds).
 .PHONY: bench-clutter
