@@ -58,14 +58,14 @@ def _short(name: str) -> str:
     return name.replace(f"{ROOT.as_posix()}/", "")
 
 
-def _cpu_s(repeats: int, fn, *args, **kwargs) -> float:
-    """Median process CPU time [s] of ``fn(*args, **kwargs)`` over ``repeats`` calls."""
+def _cpu_s(repeats: int, fn, *args, **kwargs) -> tuple[float, object]:
+    """(median process CPU time [s] of ``fn(*args, **kwargs)`` over ``repeats`` calls, what it returned)."""
     times = []
     for _ in range(repeats):
         t0 = time.process_time()
-        fn(*args, **kwargs)
+        out = fn(*args, **kwargs)
         times.append(time.process_time() - t0)
-    return statistics.median(times)
+    return statistics.median(times), out
 
 
 def main() -> None:
@@ -100,13 +100,12 @@ def main() -> None:
         n = args.repeats
         for (ref, aux, T), view in cycles:
             for part in parts:
-                rows[part.name].append(_cpu_s(n, part.predict, ref, aux, T))
+                rows[part.name].append(_cpu_s(n, part.predict, ref, aux, T)[0])
             rows["observed surface"].append(_cpu_s(n, ObservedSurface.from_views, views_in_ref(ref, aux, T),
-                                                   around=view.grasps_ref))
-            rows["ranker features"].append(_cpu_s(n, candidate_features, view.surface, view.grasps_ref,
-                                                  ranker.config))
-            features = candidate_features(view.surface, view.grasps_ref, ranker.config)
-            rows["ranker network"].append(_cpu_s(n, ranker.probability_of, features))
+                                                   around=view.grasps_ref)[0])
+            seconds, features = _cpu_s(n, candidate_features, view.surface, view.grasps_ref, ranker.config)
+            rows["ranker features"].append(seconds)
+            rows["ranker network"].append(_cpu_s(n, ranker.probability_of, features)[0])
     if isinstance(inner, HybridEstimator):
         for (ref, aux, T), _ in cycles:
             t0 = time.perf_counter()
