@@ -110,7 +110,26 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _distributed() -> bool:
+    """Whether this process is one rank of several (torchrun sets WORLD_SIZE)."""
+    return int(os.environ.get("WORLD_SIZE", "1")) > 1
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    code = _train(argv)
+    if _distributed():
+        # A DistributedDataParallel, once built, keeps the gloo process group and its threads alive
+        # past destroy_process_group (torch 2.13, measured: the group's threads outlive the freed DDP).
+        # The interpreter's teardown with those threads running is the likely cause of a finished rank
+        # aborting now and then (once in CI: "terminate called without an active exception" after the
+        # last step). Every file is written and closed by now, so a rank leaves without that teardown.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
+
+
+def _train(argv: Sequence[str] | None) -> int:
     args = _parser().parse_args(argv)
     if args.time_budget_min is not None and not args.time_budget_min > 0:
         _parser().error(f"--time-budget-min must be > 0, got {args.time_budget_min}")
@@ -120,7 +139,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     if args.threads is not None:
         torch.set_num_threads(args.threads)
-    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    distributed = _distributed()
     try:
         config = load_config_with_overrides(args.config, args.set)
         if args.epochs is not None:
