@@ -1,7 +1,7 @@
 """Mock clutter-removal benchmark: declutter/grasp success over seeds, and cycle time by stage.
 
     python benchmarks/app.py [--config configs/app/mock_demo.yaml] [--seeds 0-9] [--checkpoint C.pt]
-        [--estimator model_free|learned|hybrid] [--ranker R.pt | --observed-friction-mu MU]
+        [--estimator model_free|learned|hybrid] [--ranker R.pt | --observed-friction-mu MU] [--min-probability P]
 
 Every run uses the config's mock world (noise and camera-mount error as configured) with the
 scene seed replaced; the estimator is the config's, or the one ``--estimator`` / ``--checkpoint``
@@ -9,8 +9,9 @@ name (``--checkpoint`` alone runs that checkpoint ``learned``).  The section of 
 ``app`` for the config's estimator, else ``app_model_free``, ``app_<checkpoint name>`` or
 ``app_hybrid_<checkpoint name>``, followed by ``_<ranker name>`` or ``_observed_mu`` when
 ``--ranker`` (order the candidates with that grasp ranker) or ``--observed-friction-mu`` (order
-them by observed contacts, without a ranker) changes the config's order, and by the seeds
-(``_30_49``) unless they are the default 0-9.  Stage times are
+them by observed contacts, without a ranker) changes the config's order, by ``_p<P>`` when
+``--min-probability`` changes the ranker's threshold (``selection.min_probability``: the trade of
+objects cleared for grasp success), and by the seeds (``_30_49``) unless they are the default 0-9.  Stage times are
 per cycle, averaged over all cycles of all runs: capture (moves to both views + frames), estimate, select+plan, execute.
 
 ``--oracle-ranking`` is a diagnostic of the analytic mock: before planning, only the candidates the
@@ -35,6 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _results import repo_path, write_section  # noqa: E402
 
 import robot_app.clutter  # noqa: E402
+from estimator.config import ConfigError  # noqa: E402
 from robot_app.app_config import ESTIMATOR_TYPES, load_app_config  # noqa: E402
 from robot_app.backends.registry import parse_mock  # noqa: E402
 from robot_app.clutter_bench import parse_seeds  # noqa: E402
@@ -54,23 +56,9 @@ def oracle_selection(select, world_of):
     return oracle_select
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--config", default="configs/app/mock_demo.yaml")
-    parser.add_argument("--seeds", default="0-9", help="e.g. 0-9 or 1,4,7")
-    parser.add_argument("--checkpoint", type=Path, default=None,
-                        help="run this checkpoint instead of the config's (learned, unless --estimator says hybrid)")
-    parser.add_argument("--estimator", choices=ESTIMATOR_TYPES, default=None,
-                        help="estimator type instead of the config's")
-    parser.add_argument("--ranker", type=Path, default=None,
-                        help="order the candidates with this grasp ranker checkpoint instead of the config's order")
-    parser.add_argument("--observed-friction-mu", type=float, default=None,
-                        help="order the candidates by observed contacts at this friction instead of a ranker")
-    parser.add_argument("--oracle-ranking", action="store_true",
-                        help="diagnostic: plan only candidates the analytic mock would hold (module docstring)")
-    parser.add_argument("--section", default=None,
-                        help="section of RESULTS.md (default: app, or app_<checkpoint name> with --checkpoint)")
-    args = parser.parse_args()
+def bench_config(parser: argparse.ArgumentParser, args: argparse.Namespace):
+    """(the app config the runs use, the RESULTS.md section) from the command line; a bad
+    combination of flags exits through ``parser.error``."""
     cfg = load_app_config(args.config)
     kind = args.estimator or ("learned" if args.checkpoint is not None else cfg.estimator.type)
     checkpoint = args.checkpoint.resolve() if args.checkpoint is not None else cfg.estimator.checkpoint
@@ -92,9 +80,45 @@ def main() -> int:
         if selection != cfg.selection:
             default_section += "_observed_mu" if ranker is None else f"_{ranker.stem}"
         cfg = dataclasses.replace(cfg, selection=selection)
+    if args.min_probability is not None and args.min_probability != cfg.selection.min_probability:
+        try:
+            selection = dataclasses.replace(cfg.selection, min_probability=args.min_probability)
+        except ConfigError as exc:  # out of [0, 1), or no ranker to rate the candidates
+            parser.error(f"--min-probability: {exc}")
+        default_section += f"_p{args.min_probability:g}".replace(".", "_")
+        cfg = dataclasses.replace(cfg, selection=selection)
     if args.seeds != parser.get_default("seeds"):
         default_section += "_" + args.seeds.replace("-", "_").replace(",", "_")
     section = args.section or default_section
+    return cfg, section
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--config", default="configs/app/mock_demo.yaml")
+    parser.add_argument("--seeds", default="0-9", help="e.g. 0-9 or 1,4,7")
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="run this checkpoint instead of the config's (learned, unless --estimator says hybrid)")
+    parser.add_argument("--estimator", choices=ESTIMATOR_TYPES, default=None,
+                        help="estimator type instead of the config's")
+    parser.add_argument("--ranker", type=Path, default=None,
+                        help="order the candidates with this grasp ranker checkpoint instead of the config's order")
+    parser.add_argument("--observed-friction-mu", type=float, default=None,
+                        help="order the candidates by observed contacts at this friction instead of a ranker")
+    parser.add_argument("--min-probability", type=float, default=None,
+                        help="try no candidate the ranker rates below this instead of the config's "
+                             "selection.min_probability")
+    parser.add_argument("--oracle-ranking", action="store_true",
+                        help="diagnostic: plan only candidates the analytic mock would hold (module docstring)")
+    parser.add_argument("--section", default=None,
+                        help="section of RESULTS.md (default: app, or app_<checkpoint name> with --checkpoint)")
+    return parser
+
+
+def main() -> int:
+    parser = make_parser()
+    args = parser.parse_args()
+    cfg, section = bench_config(parser, args)
     if args.oracle_ranking:
         if parse_mock(cfg.mock).physics != "none":
             parser.error("--oracle-ranking needs the analytic mock (mock.physics: none)")
@@ -133,7 +157,8 @@ def main() -> int:
         f"camera-mount error {mock.mount_error_m * 1e3:.1f} mm / {mock.mount_error_deg} deg, "
         f"friction mu {mock.friction_mu}, scene {mock.scene.layout} x {mock.scene.num_objects} "
         f"({mock.scene.object_split} objects); candidate order: "
-        + (f"ranker {repo_path(cfg.selection.ranker)}" if cfg.selection.ranker is not None
+        + (f"ranker {repo_path(cfg.selection.ranker)} (min probability {cfg.selection.min_probability:g})"
+           if cfg.selection.ranker is not None
            else f"selection.observed_friction_mu {cfg.selection.observed_friction_mu}")
         + ("; **oracle ranking** (only candidates the mock would hold are planned)" if args.oracle_ranking else ""),
         f"- declutter rate **{100 * dr:.1f} %** ({successes}/{objects} objects), grasp success rate "

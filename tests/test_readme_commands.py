@@ -71,6 +71,7 @@ SKIPPED: dict[str, str] = {
     ".ci/run": "`make test` in a fresh clone",
     "pytest -m hardware": "needs the lab robot and camera",
     "python benchmarks/app.py --seeds 50-69": "a benchmark over twenty seeds, about 3 min",
+    "python benchmarks/app.py --min-probability 0.6 --seeds 30-49": "a benchmark over twenty seeds, about 3 min",
     "python benchmarks/mock_ceiling.py": "a dense grasp search over twenty scenes, about 30 min on 2 cores",
     "python benchmarks/eval_agreement.py --data data/cpu --preset cpu": _CPU_DATA,
     "python3 -m venv .venv": "GPU install: creates another environment and needs the network",

@@ -30,3 +30,32 @@ def test_oracle_ranking_plans_only_the_grasp_the_mock_holds(tmp_path, monkeypatc
     events = read_events(tmp_path / "run" / "events.jsonl")
     assert [e["index"] for e in events if e["kind"] == "chosen"] == [1]  # the empty-space grasp never planned
     assert summary.successes == summary.attempts == 1
+
+
+@pytest.mark.parametrize(("flags", "probability", "section"), [
+    ([], 0.3, "app"),
+    (["--min-probability", "0.6", "--seeds", "30-49"], 0.6, "app_p0_6_30_49"),
+    (["--min-probability", "0.3"], 0.3, "app"),  # the config's own threshold changes nothing
+])
+def test_min_probability_replaces_the_configs_threshold_and_names_the_section(monkeypatch, flags, probability,
+                                                                               section):
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    app = importlib.import_module("app")
+    parser = app.make_parser()
+    cfg, name = app.bench_config(parser, parser.parse_args(["--config", str(REPO / "configs/app/mock_demo.yaml"),
+                                                            *flags]))
+    assert cfg.selection.min_probability == probability and name == section
+    assert cfg.selection.ranker is not None
+
+
+@pytest.mark.parametrize(("flags", "message"), [
+    (["--min-probability", "1.5"], "--min-probability: min_probability: must be in [0, 1), got 1.5"),
+    (["--observed-friction-mu", "0.5", "--min-probability", "0.5"], "needs selection.ranker"),
+])
+def test_a_min_probability_the_config_rejects_is_one_usage_line(monkeypatch, capsys, flags, message):
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    app = importlib.import_module("app")
+    parser = app.make_parser()
+    with pytest.raises(SystemExit) as exit_:
+        app.bench_config(parser, parser.parse_args(["--config", str(REPO / "configs/app/mock_demo.yaml"), *flags]))
+    assert exit_.value.code == 2 and message in capsys.readouterr().err
