@@ -192,6 +192,8 @@ def test_two_gloo_ranks_end_with_identical_weights(tmp_path):
            "--max-steps", "2", "--device", "cpu", "--threads", "1"]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, cwd=REPO)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    # the ranks leave by os._exit (estimator.train.cli.main), after rank 0's last lines
+    assert "grasp-train: 2 steps" in proc.stdout and f"wrote {tmp_path / 'ddp'}/model.pt" in proc.stdout
     summary = json.loads((tmp_path / "ddp" / "summary.json").read_text())
     assert summary["world_size"] == 2 and summary["step"] == 2
     hashes = summary["weights_sha256_per_rank"]
