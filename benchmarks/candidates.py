@@ -33,6 +33,7 @@ sys.path.insert(0, str(ROOT))
 
 from _results import repo_path, write_section  # noqa: E402
 
+from estimator.config import int_at_least  # noqa: E402
 from estimator.observed import ObservedSurface, views_in_ref  # noqa: E402
 from estimator.ranker import candidate_features  # noqa: E402
 from robot_app.app_config import load_app_config  # noqa: E402
@@ -72,11 +73,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", type=Path, default=ROOT / "configs" / "app" / "mock_demo.yaml")
     parser.add_argument("--seeds", default="0-2", help="e.g. 0-2 or 1,4,7")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int_at_least(1), default=3)
     parser.add_argument("--no-write", action="store_true", help="print, do not touch RESULTS.md")
     args = parser.parse_args()
-    if args.repeats < 1:
-        parser.error(f"--repeats must be >= 1, got {args.repeats}")
     cfg = load_app_config(args.config)
     if cfg.selection.ranker is None:
         parser.error(f"{args.config} names no selection.ranker")
