@@ -36,13 +36,30 @@ def machine() -> str:
     return f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
+def code_version() -> str:
+    """The checkout's commit, so that a section shows which code gave its numbers: ``1a2b3c4``, with
+    ``+ uncommitted changes`` when tracked files differ from it; ``unknown`` outside a git checkout."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(REPO), *args], capture_output=True, text=True, timeout=10,
+                              check=True).stdout.strip()
+
+    try:
+        commit = git("rev-parse", "--short", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    # this file itself is rewritten by every benchmark: its own changes say nothing about the code
+    dirty = [line for line in dirty.splitlines() if not line.endswith(RESULTS.relative_to(REPO).as_posix())]
+    return commit + (" + uncommitted changes" if dirty else "")
+
+
 def write_section(name: str, lines: list[str], command: str | None = None) -> None:
     """Replace (or append) the section ``name`` of RESULTS.md with ``lines``."""
     command = command or "python " + " ".join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]])
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     body = "\n".join(
         [f"<!-- BEGIN {name} -->", f"## {name}", "", f"- command: `{command}`", f"- machine: {machine()}",
-         f"- date: {stamp}", "", *lines, f"<!-- END {name} -->"]
+         f"- date: {stamp}", f"- code: {code_version()}", "", *lines, f"<!-- END {name} -->"]
     )
     text = RESULTS.read_text() if RESULTS.exists() else HEADER
     pattern = re.compile(rf"<!-- BEGIN {re.escape(name)} -->.*?<!-- END {re.escape(name)} -->", re.S)

@@ -1,0 +1,49 @@
+"""benchmarks/_results.py: each RESULTS.md section names the code that gave its numbers."""
+
+from __future__ import annotations
+
+import importlib
+import subprocess
+
+import pytest
+
+from tests.robot_app.app_helpers import REPO
+
+
+@pytest.fixture
+def results(tmp_path, monkeypatch):
+    """benchmarks/_results.py pointed at a fresh git checkout in tmp_path with one commit."""
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    module = importlib.import_module("_results")
+    repo = tmp_path / "repo"
+    (repo / "benchmarks").mkdir(parents=True)
+    (repo / "code.py").write_text("x = 1\n")
+    (repo / "benchmarks" / "RESULTS.md").write_text(module.HEADER)
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t", *args],
+                              capture_output=True, text=True, check=True).stdout.strip()
+
+    git("init", "-q")
+    git("add", ".")
+    git("commit", "-qm", "first")
+    monkeypatch.setattr(module, "REPO", repo)
+    monkeypatch.setattr(module, "RESULTS", repo / "benchmarks" / "RESULTS.md")
+    return module, repo, git("rev-parse", "--short", "HEAD")
+
+
+def test_a_section_names_the_commit_and_whether_the_code_differs_from_it(results):
+    module, repo, commit = results
+    module.write_section("demo", ["- 1 number"], command="python benchmarks/demo.py")
+    text = module.RESULTS.read_text()
+    assert f"- code: {commit}\n" in text and "- 1 number" in text
+    # the section just written is no code change
+    assert module.code_version() == commit
+    (repo / "code.py").write_text("x = 2\n")
+    assert module.code_version() == f"{commit} + uncommitted changes"
+
+
+def test_outside_a_git_checkout_the_code_is_unknown(results, tmp_path, monkeypatch):
+    module, _, _ = results
+    monkeypatch.setattr(module, "REPO", tmp_path / "nowhere")
+    assert module.code_version() == "unknown"
