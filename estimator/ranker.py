@@ -39,7 +39,8 @@ from estimator.observed import ObservedSurface, observed_contact_mu
 from estimator.pointcloud import ball_pairs
 
 __all__ = ["RANKER_FORMAT", "GraspRanker", "RankerConfig", "RankerFeatures", "RankerNet", "RankerTrainResult",
-           "candidate_features", "flipped", "load_ranker", "symmetric_views", "top1_rate", "train_ranker"]
+           "candidate_features", "first_choices", "flipped", "load_ranker", "ranking_summary", "symmetric_views",
+           "top1_rate", "train_ranker"]
 
 RANKER_FORMAT = "crossgrasp-ranker-1"
 GRID_CHANNELS = 4  # log(1 + points), mean normal x, y, z (fingertip frame)
@@ -187,8 +188,12 @@ class GraspRanker:
             return cls(RankerNet(config), config)
 
     @torch.no_grad()
-    def probability_of(self, features: RankerFeatures, batch: int = 512) -> NDArray[np.float64]:
-        """(N,) probability that each featurised candidate holds."""
+    def probability_of(self, features: RankerFeatures, batch: int = 512,
+                       symmetric: bool = False) -> NDArray[np.float64]:
+        """(N,) probability that each featurised candidate holds.  ``symmetric``: the mean over the
+        four :func:`symmetric_views` (exactly symmetric, four times the cost; the app does not)."""
+        if symmetric:
+            return np.mean([self.probability_of(view, batch) for view in symmetric_views(features)], axis=0)
         self.net.eval()
         out = [torch.sigmoid(self.net(torch.from_numpy(features.grid[i:i + batch].astype(np.float32)),
                                       torch.from_numpy(features.scalars[i:i + batch])))
@@ -235,11 +240,52 @@ class RankerTrainResult:
     history: list[dict[str, float]]
 
 
+def first_choices(probability: NDArray, group: NDArray) -> NDArray[np.intp]:
+    """Index of each group's most probable candidate (the first of equals), groups in ascending order."""
+    group = np.asarray(group)
+    order = np.lexsort((-np.asarray(probability), group))
+    return order[np.r_[True, group[order][1:] != group[order][:-1]]] if len(order) else order
+
+
 def top1_rate(probability: NDArray, held: NDArray, group: NDArray) -> float:
     """Hold rate of each group's most probable candidate (mean over the groups)."""
-    order = np.lexsort((-probability, group))
-    first = order[np.r_[True, group[order][1:] != group[order][:-1]]]
-    return float(np.mean(held[first])) if len(first) else float("nan")
+    first = first_choices(probability, group)
+    return float(np.mean(np.asarray(held)[first])) if len(first) else float("nan")
+
+
+CALIBRATION_BINS = (0.0, 0.3, 0.5, 0.8, 0.9, 1.0)
+
+
+def ranking_summary(probability: NDArray, held: NDArray, group: NDArray,
+                    thresholds: tuple[float, ...] = (0.3, 0.45, 0.6, 0.8)) -> dict[str, Any]:
+    """How well ``probability`` (N,) orders labelled candidates (``held`` (N,), ``group`` (N,) = cycle).
+
+    Returns ``top1`` (hold rate of each cycle's first choice), ``first_held`` (per cycle, ascending
+    group, whether its first choice holds), ``log_loss`` (mean binary cross-entropy over all
+    candidates), ``thresholds``: per threshold t, the share of cycles whose first choice is rated at
+    least t and the hold rate of those first choices (what ``selection.min_probability`` trades), and
+    ``calibration``: per bin of :data:`CALIBRATION_BINS` (the last closed), the candidates in it, their
+    mean probability and hold rate."""
+    p, held, group = np.asarray(probability, dtype=np.float64), np.asarray(held, dtype=bool), np.asarray(group)
+    first = first_choices(p, group)
+    eps = 1e-6
+    out: dict[str, Any] = {
+        "cycles": len(first), "top1": float(held[first].mean()) if len(first) else float("nan"),
+        "first_held": held[first],
+        "log_loss": float(-np.mean(np.where(held, np.log(p + eps), np.log(1 - p + eps)))) if len(p) else float("nan"),
+    }
+    out["thresholds"] = []
+    for t in thresholds:
+        kept = first[p[first] >= t]
+        out["thresholds"].append({"t": t, "share": len(kept) / max(len(first), 1),
+                                  "held": float(held[kept].mean()) if len(kept) else float("nan")})
+    edges = np.asarray(CALIBRATION_BINS)
+    bins = np.clip(np.searchsorted(edges, p, side="right") - 1, 0, len(edges) - 2)
+    out["calibration"] = [{"low": float(edges[b]), "high": float(edges[b + 1]), "candidates": int(np.sum(bins == b)),
+                           "mean_p": float(p[bins == b].mean()) if np.any(bins == b) else float("nan"),
+                           "held": float(held[bins == b].mean()) if np.any(bins == b) else float("nan")}
+                          for b in range(len(edges) - 1)]
+    return out
 
 
 def train_ranker(features: RankerFeatures, held: NDArray, group: NDArray, *, config: RankerConfig,

@@ -3,6 +3,7 @@
     grasp-ranker collect --config configs/app/mock_demo.yaml --seeds 1000-1199 --objects seen --out data/ranker
     grasp-ranker train --data data/ranker --out checkpoints/grasp_ranker.pt [--epochs 20] [--val-fraction 0.15]
                        [--init checkpoints/grasp_ranker.pt]   # fine-tune the shipped ranker instead
+    grasp-ranker eval --ranker checkpoints/grasp_ranker.pt [runs/other.pt ...] --data data/ranker_dev [--symmetric]
 
 ``collect`` runs the app on mock scenes (the config's estimator, noise and camera-mount error, the
 scene seed replaced, objects from ``--objects``) and, at every cycle, labels each candidate that
@@ -14,6 +15,12 @@ collected are skipped, so an interrupted run continues where it stopped.
 ``train`` fits ``estimator.ranker.RankerNet`` on them, the cycles of ``--val-fraction`` of the seeds
 held out to pick the epoch (top-1 hold rate), and writes the checkpoint (weights, config, the
 data's seeds and the history; no optimizer state) atomically.
+
+``eval`` scores rankers on collected cycles (collect them with seeds and objects no ranker was trained
+on): how often each cycle's first choice holds (the first ranker's paired difference beside the
+others, +- its standard error over the cycles), the log loss, what each ``selection.min_probability``
+would keep, and the calibration.  The first choice is among the labelled candidates, before
+planning; the app tries the next one when a choice does not plan.
 """
 
 from __future__ import annotations
@@ -133,6 +140,13 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     t.add_argument("--init", type=Path, default=None,
                    help="fine-tune: start from this ranker checkpoint's weights (e.g. after the app changed)")
+    e = sub.add_parser("eval", help="score rankers on collected candidates")
+    e.add_argument("--ranker", type=Path, nargs="+", required=True,
+                   help="ranker checkpoint(s); the others are compared with the first")
+    e.add_argument("--data", type=Path, nargs="+", required=True, help="folder(s) written by collect")
+    e.add_argument("--symmetric", action="store_true",
+                   help="average each ranker over the gripper's four symmetric copies (diagnostic; the app does not)")
+    e.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     return parser
 
 
@@ -216,11 +230,56 @@ def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     return EXIT_OK
 
 
+def _pct(fraction: float) -> str:
+    """A share in percent; ``-`` where nothing was counted (NaN)."""
+    return "-" if np.isnan(fraction) else f"{100 * fraction:.1f} %"
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    import torch
+
+    from estimator.ranker import load_ranker, ranking_summary
+
+    if args.threads is not None:
+        if args.threads < 1:
+            print(f"grasp-ranker: --threads must be >= 1, got {args.threads}", file=sys.stderr)
+            return EXIT_USAGE
+        torch.set_num_threads(args.threads)
+    rankers = [load_ranker(path) for path in args.ranker]
+    features, held, group, seeds = load_collected(args.data)
+    for path, ranker in zip(args.ranker, rankers, strict=True):
+        if features.grid.shape[1:] != (4, *ranker.config.shape):
+            print(f"grasp-ranker: {' '.join(map(str, args.data))} hold grids of shape {features.grid.shape[1:]}, "
+                  f"{path} expects {(4, *ranker.config.shape)}", file=sys.stderr)
+            return EXIT_USAGE
+    summaries = [ranking_summary(r.probability_of(features, symmetric=args.symmetric), held, group) for r in rankers]
+    first = summaries[0]
+    print(f"grasp-ranker: {len(held)} candidates ({_pct(held.mean())} hold) in {first['cycles']} cycles of "
+          f"{len(seeds)} seeds" + (", each ranker averaged over the four symmetric copies" if args.symmetric else ""))
+    thresholds = [row["t"] for row in first["thresholds"]]
+    print("\n| ranker | first choice holds | minus the first ranker [points] | log loss | "
+          + " | ".join(f"first rated >= {t:g}: cycles / holds" for t in thresholds) + " |")
+    print("|---|---|---|---|" + "---|" * len(thresholds))
+    for path, summary in zip(args.ranker, summaries, strict=True):
+        d = summary["first_held"].astype(float) - first["first_held"]
+        paired = "" if summary is first else f"{100 * d.mean():+.1f} +- {100 * d.std(ddof=1) / np.sqrt(len(d)):.1f}"
+        print(f"| {path} | {_pct(summary['top1'])} | {paired} | {summary['log_loss']:.4f} | "
+              + " | ".join(f"{_pct(row['share'])} / {_pct(row['held'])}" for row in summary["thresholds"]) + " |")
+    for path, summary in zip(args.ranker, summaries, strict=True):
+        print(f"\ncalibration of {path}, all candidates\n\n"
+              "| probability | candidates | mean probability | hold |\n|---|---|---|---|")
+        for row in summary["calibration"]:
+            mean_p = "-" if np.isnan(row["mean_p"]) else f"{row['mean_p']:.3f}"
+            print(f"| {row['low']:.1f}-{row['high']:.1f} | {row['candidates']} | {mean_p} | {_pct(row['held'])} |")
+    return EXIT_OK
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(argv)
     try:
-        return _collect(args) if args.command == "collect" else _train(args, argv)
+        commands = {"collect": _collect, "train": lambda a: _train(a, argv), "eval": _evaluate}
+        return commands[args.command](args)
     except (ConfigError, ValueError, FileNotFoundError, CheckpointError) as exc:
         print(f"grasp-ranker: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -105,11 +105,15 @@ SKIPPED: dict[str, str] = {
     "grasp-eval --dump DIR --data DIR": "usage summary (`grasp-eval --dump runs/dump ...` runs)",
     "grasp-train --config C --data DIR --out DIR": "usage summary",
     "grasp-predict --checkpoint C --data DIR --split S --out DUMP": "usage summary",
-    "grasp-ranker collect / train": "usage summary (tests/robot_app/test_ranker_cli.py runs both)",
+    "grasp-ranker collect / train / eval": "usage summary (tests/robot_app/test_ranker_cli.py runs all three)",
     "grasp-ranker collect --config configs/app/mock_demo.yaml --seeds 1000-1199 --objects seen --out data/ranker":
         "about 55 min on 2 cores; tests/robot_app/test_ranker_cli.py collects two seeds",
     "grasp-ranker train --data data/ranker --out runs/grasp_ranker.pt --threads 2":
         "needs data/ranker and about 20 min; tests/robot_app/test_ranker_cli.py trains on two seeds",
+    "grasp-ranker collect --config configs/app/mock_demo.yaml --seeds 2000-2099 --objects novel --out data/ranker_dev":
+        "15-20 min (9-13 s per seed); tests/robot_app/test_ranker_cli.py collects three seeds",
+    "grasp-ranker eval --ranker checkpoints/grasp_ranker.pt runs/grasp_ranker.pt --data data/ranker_dev":
+        "needs data/ranker_dev and runs/grasp_ranker.pt; tests/robot_app/test_ranker_cli.py scores two rankers",
 }
 
 

@@ -15,6 +15,7 @@ from estimator.ranker import (
     RankerConfig,
     candidate_features,
     load_ranker,
+    ranking_summary,
     symmetric_views,
     top1_rate,
     train_ranker,
@@ -87,6 +88,36 @@ def test_top1_rate_takes_each_groups_most_probable_candidate():
     group = np.array([0, 0, 1, 1, 2])
     assert top1_rate(p, held, group) == pytest.approx(1 / 3)
     assert top1_rate(-p, held, group) == pytest.approx(1.0)
+
+
+def test_ranking_summary_counts_first_choices_thresholds_and_calibration_bins():
+    p = np.array([0.95, 0.2, 0.4, 0.7, 0.5, 0.85])
+    held = np.array([True, False, False, True, False, True])
+    group = np.array([0, 0, 1, 1, 2, 2])  # first choices: 0.95 (holds), 0.7 (holds), 0.85 (holds)
+    s = ranking_summary(p, held, group, thresholds=(0.8, 0.9))
+    assert s["cycles"] == 3 and s["top1"] == 1.0 and s["first_held"].tolist() == [True, True, True]
+    assert s["thresholds"] == [{"t": 0.8, "share": pytest.approx(2 / 3), "held": 1.0},
+                               {"t": 0.9, "share": pytest.approx(1 / 3), "held": 1.0}]
+    expected_loss = -np.mean(np.log(np.where(held, p, 1 - p) + 1e-6))
+    assert s["log_loss"] == pytest.approx(expected_loss)
+    bins = {(row["low"], row["high"]): (row["candidates"], row["held"]) for row in s["calibration"]}
+    assert bins[(0.0, 0.3)] == (1, 0.0) and bins[(0.3, 0.5)] == (1, 0.0)
+    assert bins[(0.5, 0.8)] == (2, 0.5) and bins[(0.8, 0.9)] == (1, 1.0) and bins[(0.9, 1.0)] == (1, 1.0)
+    assert ranking_summary(np.array([1.0]), np.array([True]), np.array([0]))["calibration"][-1]["candidates"] == 1
+
+
+def test_the_symmetric_probability_is_the_same_for_every_copy():
+    rng = np.random.default_rng(5)
+    surface = _block_surface(rng)
+    grasps = GraspSet.concatenate([_down_grasp(w) for w in (0.04, 0.06, 0.08)])
+    ranker = GraspRanker.create(SMALL, seed=1)
+    copies = symmetric_views(candidate_features(surface, grasps, SMALL))
+    plain = [ranker.probability_of(c) for c in copies]
+    assert not np.allclose(plain[0], plain[1])  # a random net is not symmetric by itself
+    averaged = [ranker.probability_of(c, symmetric=True) for c in copies]
+    for a in averaged[1:]:
+        np.testing.assert_allclose(a, averaged[0], atol=1e-6)
+    np.testing.assert_allclose(averaged[0], np.mean(plain, axis=0), atol=1e-12)
 
 
 def test_a_ranker_learns_which_candidates_hold_and_round_trips(tmp_path):

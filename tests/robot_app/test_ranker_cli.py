@@ -63,6 +63,18 @@ def test_collect_train_and_run_with_the_ranker(tmp_path, capsys):
     assert main(["train", "--data", str(data), str(more), "--out", str(out)]) == 2
     assert f"seed 5 is in both {data} and {more}" in capsys.readouterr().err
 
+    # Scored on collected cycles, beside itself: the same numbers, no difference.
+    assert main(["eval", "--ranker", str(out), str(out), "--data", str(more), "--threads", "1"]) == 0
+    text = capsys.readouterr().out
+    rows = [line for line in text.splitlines() if line.startswith(f"| {out} |")]
+    assert len(rows) == 2
+    cells = [row.split(" | ") for row in rows]
+    assert cells[0][2] == "" and cells[1][2] == "+0.0 +- 0.0"  # the paired difference
+    assert cells[0][:2] + cells[0][3:] == cells[1][:2] + cells[1][3:]
+    assert text.count("calibration of") == 2 and "cycles of 2 seeds" in text and "nan" not in text
+    assert main(["eval", "--ranker", str(out), "--data", str(more), "--symmetric"]) == 0
+    assert "averaged over the four symmetric copies" in capsys.readouterr().out
+
     ranked = _sampler_config(tmp_path, ranker=str(out))
     assert clutter_main(["--config", ranked, "--seed", "5", "--run-dir", str(tmp_path / "run")]) in (0, 1)
     events = [e for e in read_events(tmp_path / "run" / "events.jsonl") if e["kind"] == "candidates"]
@@ -82,5 +94,9 @@ def test_bad_ranker_commands_name_the_problem(tmp_path, capsys):
                                  ("--lr", "nan", "--lr must be a positive number, got nan")):
         assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "r.pt"), flag, value]) == 2
         assert message in capsys.readouterr().err
+    assert main(["eval", "--ranker", str(tmp_path / "none.pt"), "--data", str(tmp_path)]) == 2
+    assert "none.pt" in capsys.readouterr().err
+    assert main(["eval", "--ranker", str(tmp_path / "none.pt"), "--data", str(tmp_path), "--threads", "0"]) == 2
+    assert "--threads must be >= 1, got 0" in capsys.readouterr().err
     assert main(["collect", "--config", _sampler_config(tmp_path), "--seeds", "9-3", "--out", str(tmp_path)]) == 2
     assert "seeds '9-3' name no seed" in capsys.readouterr().err
