@@ -6,14 +6,20 @@ import datetime
 import os
 import platform
 import re
+import statistics
 import subprocess
 import sys
+import time
+from collections.abc import Callable, Hashable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, TypeVar
 
 from estimator.io import atomic_write_text
 
 RESULTS = Path(__file__).with_name("RESULTS.md")
 REPO = RESULTS.parents[1]
+K = TypeVar("K", bound=Hashable)
 HEADER = "# Benchmark results\n\nEach section is rewritten by the script named in it; numbers come from that command.\n"
 
 
@@ -43,13 +49,13 @@ def code_version() -> str:
         return subprocess.run(["git", "-C", str(REPO), *args], capture_output=True, text=True, timeout=10,
                               check=True).stdout.strip()
 
+    # the results file is rewritten by every benchmark: its own changes say nothing about the code
+    exclude = [f":(exclude){repo_path(RESULTS)}"] if RESULTS.resolve().is_relative_to(REPO.resolve()) else []
     try:
         commit = git("rev-parse", "--short", "HEAD")
-        dirty = git("status", "--porcelain", "--untracked-files=no")
+        dirty = git("status", "--porcelain", "--untracked-files=no", "--", ".", *exclude)
     except (OSError, subprocess.SubprocessError):
         return "unknown"
-    # this file itself is rewritten by every benchmark: its own changes say nothing about the code
-    dirty = [line for line in dirty.splitlines() if not line.endswith(RESULTS.relative_to(REPO).as_posix())]
     return commit + (" + uncommitted changes" if dirty else "")
 
 
@@ -65,3 +71,30 @@ def write_section(name: str, lines: list[str], command: str | None = None) -> No
     pattern = re.compile(rf"<!-- BEGIN {re.escape(name)} -->.*?<!-- END {re.escape(name)} -->", re.S)
     text = pattern.sub(lambda _: body, text) if pattern.search(text) else text.rstrip("\n") + "\n\n" + body + "\n"
     atomic_write_text(RESULTS, text)
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Medians over a function's timed calls: wall and process CPU time [s], and what its last call returned."""
+
+    wall_s: float
+    cpu_s: float
+    result: Any
+
+
+def median_times(fns: dict[K, Callable[[], Any]], runs: int, warmup: bool = True) -> dict[K, Timing]:
+    """Time each function ``runs`` times.  The functions take turns (one call of each per round), so
+    that all see the same machine load; ``warmup``: one untimed call of each first.  Process CPU time
+    is the robust number on a shared machine when the work runs on one thread."""
+    if warmup:
+        for fn in fns.values():
+            fn()
+    times: dict[K, list[tuple[float, float]]] = {name: [] for name in fns}
+    results: dict[K, Any] = {}
+    for _ in range(runs):
+        for name, fn in fns.items():
+            wall, cpu = time.perf_counter(), time.process_time()
+            results[name] = fn()
+            times[name].append((time.perf_counter() - wall, time.process_time() - cpu))
+    return {name: Timing(statistics.median(w for w, _ in t), statistics.median(c for _, c in t), results.get(name))
+            for name, t in times.items()}

@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +25,7 @@ from torch import nn
 # repository root gives estimator.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _results import write_section  # noqa: E402
+from _results import median_times, write_section  # noqa: E402
 
 from estimator.model.backbone import BasicBlock, ResUNet14, voxelize  # noqa: E402
 from estimator.model.sparse import SparseConv3d, SparseConvTranspose3d, SparseTensor  # noqa: E402
@@ -149,18 +147,8 @@ def gemm_flops(net: ResUNet14, x: SparseTensor) -> int:
 
 
 def timings(fns: dict, runs: int) -> dict[str, tuple[float, float]]:
-    """Median (wall ms, process CPU ms) of each function; one warm-up each, then the functions take turns so that
-    they see the same machine load. CPU time is the robust number on a shared machine when torch runs one thread."""
-    times = {name: [] for name in fns}
-    for fn in fns.values():
-        fn()
-    for _ in range(runs):
-        for name, fn in fns.items():
-            wall, cpu = time.perf_counter(), time.process_time()
-            fn()
-            times[name].append((time.perf_counter() - wall, time.process_time() - cpu))
-    return {name: (1e3 * statistics.median(w for w, _ in t), 1e3 * statistics.median(c for _, c in t))
-            for name, t in times.items()}
+    """Median (wall ms, process CPU ms) of each function (``median_times``: one warm-up each, then turns)."""
+    return {name: (1e3 * t.wall_s, 1e3 * t.cpu_s) for name, t in median_times(fns, runs).items()}
 
 
 def main() -> None:

@@ -18,7 +18,6 @@ app runs them) is reported beside them.  Writes the ``candidates`` section of RE
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import tempfile
 import time
@@ -31,7 +30,7 @@ from threadpoolctl import threadpool_limits
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _results import repo_path, write_section  # noqa: E402
+from _results import median_times, repo_path, write_section  # noqa: E402
 
 from estimator.config import int_at_least  # noqa: E402
 from estimator.observed import ObservedSurface, views_in_ref  # noqa: E402
@@ -61,12 +60,8 @@ def _short(name: str) -> str:
 
 def _cpu_s(repeats: int, fn, *args, **kwargs) -> tuple[float, object]:
     """(median process CPU time [s] of ``fn(*args, **kwargs)`` over ``repeats`` calls, what it returned)."""
-    times = []
-    for _ in range(repeats):
-        t0 = time.process_time()
-        out = fn(*args, **kwargs)
-        times.append(time.process_time() - t0)
-    return statistics.median(times), out
+    t = median_times({"fn": lambda: fn(*args, **kwargs)}, repeats, warmup=False)["fn"]
+    return t.cpu_s, t.result
 
 
 def main() -> None:

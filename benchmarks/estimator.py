@@ -37,7 +37,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _results import write_section  # noqa: E402
+from _results import median_times, write_section  # noqa: E402
 
 
 def _look_at(eye, target) -> np.ndarray:
@@ -115,39 +115,36 @@ def _time_child(config_name: str, device: str, runs: int, queue) -> None:
               torch.as_tensor(aux[:n], dtype=torch.float32, device=dev)[None],
               torch.as_tensor(T, dtype=torch.float32, device=dev))
     sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
-    times = {(f, k): [] for f in ests for k in ("predict", "forward", "cpu1")}
-    grasps = {}
+
+    def forward(net: str, est) -> None:
+        if NETWORKS[net][0] == "post":
+            est.model(*net_in)
+        else:
+            est.model(net_in[0])
+        sync()
+
     for est in ests.values():
         est.predict(ref, aux, T)  # warm-up
     with torch.inference_mode():
-        for _ in range(runs):
-            for net, est in ests.items():
-                t = time.perf_counter()
-                grasps[net] = len(est.predict(ref, aux, T))
-                times[net, "predict"].append(time.perf_counter() - t)
-                sync()
-                t = time.perf_counter()
-                est.model(*net_in) if NETWORKS[net][0] == "post" else est.model(net_in[0])
-                sync()
-                times[net, "forward"].append(time.perf_counter() - t)
+        # predict returns host arrays, so it ends synchronised; each forward waits for its kernels
+        timed = median_times({key: fn for net, est in ests.items() for key, fn in (
+            ((net, "predict"), lambda est=est: len(est.predict(ref, aux, T))),
+            ((net, "forward"), lambda net=net, est=est: forward(net, est)))}, runs, warmup=False)
     if device == "cpu":
         # CPU time of one thread hardly depends on how many other processes share the cores
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
-        for _ in range(runs):
-            for net, est in ests.items():
-                t = time.process_time()
-                est.predict(ref, aux, T)
-                times[net, "cpu1"].append(time.process_time() - t)
+        timed |= {(net, "cpu1"): t for net, t in median_times(
+            {net: lambda est=est: est.predict(ref, aux, T) for net, est in ests.items()}, runs, warmup=False).items()}
         torch.set_num_threads(threads)
     queue.put({
         net: {
             "config": config_name, "device": device, "network": net, "points": n,
             "seeds": est.config.model.seeds.num_seeds,
             "params_m": sum(p.numel() for p in est.model.parameters()) / 1e6,
-            "predict_s": statistics.median(times[net, "predict"]),
-            "forward_s": statistics.median(times[net, "forward"]), "grasps": grasps[net],
-            "predict_cpu1_s": statistics.median(times[net, "cpu1"]) if device == "cpu" else None,
+            "predict_s": timed[net, "predict"].wall_s,
+            "forward_s": timed[net, "forward"].wall_s, "grasps": timed[net, "predict"].result,
+            "predict_cpu1_s": timed[net, "cpu1"].cpu_s if device == "cpu" else None,
         } for net, est in ests.items()
     })
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import subprocess
+import time
 
 import pytest
 
@@ -47,3 +48,25 @@ def test_outside_a_git_checkout_the_code_is_unknown(results, tmp_path, monkeypat
     module, _, _ = results
     monkeypatch.setattr(module, "REPO", tmp_path / "nowhere")
     assert module.code_version() == "unknown"
+
+
+def test_median_times_interleaves_the_calls_and_keeps_the_last_result(results):
+    module, _, _ = results
+    calls = []
+
+    def sleeper():
+        calls.append("sleep")
+        time.sleep(0.02)
+        return len(calls)
+
+    def counter():
+        calls.append("count")
+        return sum(range(10_000))
+
+    timed = module.median_times({"sleep": sleeper, "count": counter}, runs=3)
+    assert calls == ["sleep", "count"] * 4  # one warm-up round, then three rounds taking turns
+    assert timed["sleep"].result == 7 and timed["count"].result == sum(range(10_000))
+    assert timed["sleep"].wall_s >= 0.02 and timed["sleep"].cpu_s < 0.01  # sleeping costs no CPU
+    calls.clear()
+    assert module.median_times({"count": counter}, runs=2, warmup=False)["count"].cpu_s >= 0
+    assert calls == ["count", "count"]
