@@ -22,7 +22,7 @@ mock:
   friction_mu: 0.5   # the simulated pads' true friction
 selection:
   ranker: ../../checkpoints/grasp_ranker.pt   # tries the candidates most probable to hold first
-  min_probability: 0.3   # and not those it rates below this
+  min_probability: 0.45   # and not those it rates below this (README "The grasp ranker")
 observation:
   ref_height_m: 0.6
 stop:

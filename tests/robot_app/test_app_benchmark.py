@@ -33,9 +33,10 @@ def test_oracle_ranking_plans_only_the_grasp_the_mock_holds(tmp_path, monkeypatc
 
 
 @pytest.mark.parametrize(("flags", "probability", "section"), [
-    ([], 0.3, "app"),
+    ([], 0.45, "app"),
+    (["--min-probability", "0.3", "--seeds", "70-89"], 0.3, "app_p0_3_70_89"),
     (["--min-probability", "0.6", "--seeds", "30-49"], 0.6, "app_p0_6_30_49"),
-    (["--min-probability", "0.3"], 0.3, "app"),  # the config's own threshold changes nothing
+    (["--min-probability", "0.45"], 0.45, "app"),  # the config's own threshold changes nothing
 ])
 def test_min_probability_replaces_the_configs_threshold_and_names_the_section(monkeypatch, flags, probability,
                                                                                section):
