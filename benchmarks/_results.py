@@ -20,7 +20,8 @@ from estimator.io import atomic_write_text
 RESULTS = Path(__file__).with_name("RESULTS.md")
 REPO = RESULTS.parents[1]
 K = TypeVar("K", bound=Hashable)
-HEADER = "# Benchmark results\n\nEach section is rewritten by the script named in it; numbers come from that command.\n"
+HEADER = ("# Benchmark results\n\nEach section is rewritten by the script named in it; numbers come from that command, "
+          "run by the code its `- code:` line names.\n")
 
 
 def repo_path(path: str | Path) -> str:
@@ -44,13 +45,14 @@ def machine() -> str:
 
 def code_version() -> str:
     """The checkout's commit, so that a section shows which code gave its numbers: ``1a2b3c4``, with
-    ``+ uncommitted changes`` when tracked files differ from it; ``unknown`` outside a git checkout."""
+    ``+ uncommitted changes`` when tracked files other than Markdown differ from it; ``unknown``
+    outside a git checkout."""
     def git(*args: str) -> str:
         return subprocess.run(["git", "-C", str(REPO), *args], capture_output=True, text=True, timeout=10,
                               check=True).stdout.strip()
 
-    # the results file is rewritten by every benchmark: its own changes say nothing about the code
-    exclude = [f":(exclude){repo_path(RESULTS)}"] if RESULTS.resolve().is_relative_to(REPO.resolve()) else []
+    # documents (the results file among them, rewritten by every benchmark) say nothing about the code
+    exclude = [":(exclude,glob)**/*.md"]
     try:
         commit = git("rev-parse", "--short", "HEAD")
         dirty = git("status", "--porcelain", "--untracked-files=no", "--", ".", *exclude)

@@ -38,7 +38,10 @@ def test_a_section_names_the_commit_and_whether_the_code_differs_from_it(results
     module.write_section("demo", ["- 1 number"], command="python benchmarks/demo.py")
     text = module.RESULTS.read_text()
     assert f"- code: {commit}\n" in text and "- 1 number" in text
-    # the section just written is no code change
+    # neither the section just written nor a document is a code change
+    (repo / "README.md").write_text("words\n")
+    assert module.code_version() == commit
+    subprocess.run(["git", "-C", str(repo), "add", "README.md"], check=True)
     assert module.code_version() == commit
     (repo / "code.py").write_text("x = 2\n")
     assert module.code_version() == f"{commit} + uncommitted changes"
