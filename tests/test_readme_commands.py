@@ -70,7 +70,10 @@ SKIPPED: dict[str, str] = {
     "make bench-clutter": "the physics clutter-removal benchmark: 7 rows x 30 scenes, about 14 min on 2 cores",
     ".ci/run": "`make test` in a fresh clone",
     "pytest -m hardware": "needs the lab robot and camera",
-    "python benchmarks/app.py --seeds 50-69": "a benchmark over twenty seeds, about 3 min",
+    "python benchmarks/app.py --seeds 30-49": "a benchmark over twenty seeds, about 3 min",
+    "python benchmarks/app.py --seeds 2000-2059": "a benchmark over sixty seeds, about 8 min",
+    "python benchmarks/app.py --estimator model_free --seeds 30-49 --section app_demo_model_free_30_49":
+        "a benchmark over twenty seeds, about 2 min",
     "python benchmarks/app.py --min-probability 0.6 --seeds 30-49": "a benchmark over twenty seeds, about 3 min",
     "python benchmarks/mock_ceiling.py": "a dense grasp search over twenty scenes, about 30 min on 2 cores",
     "python benchmarks/eval_agreement.py --data data/cpu --preset cpu": _CPU_DATA,
@@ -106,6 +109,7 @@ SKIPPED: dict[str, str] = {
     "grasp-train --config C --data DIR --out DIR": "usage summary",
     "grasp-predict --checkpoint C --data DIR --split S --out DUMP": "usage summary",
     "grasp-ranker collect / train / eval": "usage summary (tests/robot_app/test_ranker_cli.py runs all three)",
+    "grasp-ranker eval": "a mention of the subcommand (its runnable form is in the block below it)",
     "grasp-ranker collect --config configs/app/mock_demo.yaml --seeds 1000-1199 --objects seen --out data/ranker":
         "about 55 min on 2 cores; tests/robot_app/test_ranker_cli.py collects two seeds",
     "grasp-ranker train --data data/ranker --out runs/grasp_ranker.pt --threads 2":
