@@ -281,10 +281,13 @@ def ranking_summary(probability: NDArray, held: NDArray, group: NDArray,
                                   "held": float(held[kept].mean()) if len(kept) else float("nan")})
     edges = np.asarray(CALIBRATION_BINS)
     bins = np.clip(np.searchsorted(edges, p, side="right") - 1, 0, len(edges) - 2)
-    out["calibration"] = [{"low": float(edges[b]), "high": float(edges[b + 1]), "candidates": int(np.sum(bins == b)),
-                           "mean_p": float(p[bins == b].mean()) if np.any(bins == b) else float("nan"),
-                           "held": float(held[bins == b].mean()) if np.any(bins == b) else float("nan")}
-                          for b in range(len(edges) - 1)]
+    out["calibration"] = []
+    for b in range(len(edges) - 1):
+        inside = bins == b
+        some = bool(inside.any())
+        out["calibration"].append({"low": float(edges[b]), "high": float(edges[b + 1]), "candidates": int(inside.sum()),
+                                   "mean_p": float(p[inside].mean()) if some else float("nan"),
+                                   "held": float(held[inside].mean()) if some else float("nan")})
     return out
 
 

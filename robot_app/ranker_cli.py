@@ -177,6 +177,16 @@ def _collect(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _grids_fit(data: Sequence[Path], features, config, who: str) -> bool:
+    """Whether the collected grids have ``config``'s shape; if not, says so in one line on stderr."""
+    expected = (4, *config.shape)
+    if features.grid.shape[1:] == expected:
+        return True
+    print(f"grasp-ranker: {' '.join(map(str, data))} hold grids of shape {features.grid.shape[1:]}, "
+          f"{who} expects {expected}", file=sys.stderr)
+    return False
+
+
 def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     import torch
 
@@ -198,9 +208,7 @@ def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     features, held, group, seeds = load_collected(args.data)
     init = load_ranker(args.init) if args.init is not None else None
     config = RankerConfig() if init is None else init.config
-    if features.grid.shape[1:] != (4, *config.shape):
-        print(f"grasp-ranker: {' '.join(map(str, args.data))} hold grids of shape {features.grid.shape[1:]}, "
-              f"the ranker expects {(4, *config.shape)}", file=sys.stderr)
+    if not _grids_fit(args.data, features, config, "the ranker"):
         return EXIT_USAGE
     rng = np.random.default_rng(args.seed)
     val_seeds = sorted(rng.choice(seeds, size=int(round(args.val_fraction * len(seeds))), replace=False).tolist())
@@ -247,11 +255,9 @@ def _evaluate(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     rankers = [load_ranker(path) for path in args.ranker]
     features, held, group, seeds = load_collected(args.data)
-    for path, ranker in zip(args.ranker, rankers, strict=True):
-        if features.grid.shape[1:] != (4, *ranker.config.shape):
-            print(f"grasp-ranker: {' '.join(map(str, args.data))} hold grids of shape {features.grid.shape[1:]}, "
-                  f"{path} expects {(4, *ranker.config.shape)}", file=sys.stderr)
-            return EXIT_USAGE
+    if not all(_grids_fit(args.data, features, r.config, str(path))
+               for path, r in zip(args.ranker, rankers, strict=True)):
+        return EXIT_USAGE
     summaries = [ranking_summary(r.probability_of(features, symmetric=args.symmetric), held, group) for r in rankers]
     first = summaries[0]
     print(f"grasp-ranker: {len(held)} candidates ({_pct(held.mean())} hold) in {first['cycles']} cycles of "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import yaml
 
-from estimator.ranker import RankerConfig, load_ranker
+from estimator.ranker import GraspRanker, RankerConfig, load_ranker
 from robot_app.cli import main as clutter_main
 from robot_app.ranker_cli import main
 from robot_app.runlog import read_events
@@ -94,6 +94,17 @@ def test_bad_ranker_commands_name_the_problem(tmp_path, capsys):
                                  ("--lr", "nan", "--lr must be a positive number, got nan")):
         assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "r.pt"), flag, value]) == 2
         assert message in capsys.readouterr().err
+    # grids of another shape than the ranker's
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    np.savez(bad / "seed_1.npz", grid=np.zeros((3, 4, 2, 2, 2), np.float16), scalars=np.zeros((3, 3), np.float32),
+             held=np.zeros(3, bool), cycle=np.zeros(3, np.int64))
+    ranker = GraspRanker.create().save(tmp_path / "r.pt")
+    shapes = f"hold grids of shape (4, 2, 2, 2), {{}} expects (4, {', '.join(map(str, RankerConfig().shape))})"
+    assert main(["eval", "--ranker", str(ranker), "--data", str(bad)]) == 2
+    assert shapes.format(ranker) in capsys.readouterr().err
+    assert main(["train", "--data", str(bad), "--out", str(tmp_path / "r2.pt")]) == 2
+    assert shapes.format("the ranker") in capsys.readouterr().err
     assert main(["eval", "--ranker", str(tmp_path / "none.pt"), "--data", str(tmp_path)]) == 2
     assert "none.pt" in capsys.readouterr().err
     assert main(["eval", "--ranker", str(tmp_path / "none.pt"), "--data", str(tmp_path), "--threads", "0"]) == 2
