@@ -130,6 +130,11 @@ class SelectionConfig:
         collision_check: test the approach against the observed cloud of both views.
         collision_voxel_m: the scene cloud is voxel-downsampled to this size for that test.
         failed_grasp_radius_m: candidates this close to an earlier failed grasp are tried last.
+        failed_grasp_repeat_m: a candidate this close to an earlier failed grasp and within
+            ``failed_grasp_repeat_deg`` of its orientation (either finger first) is not tried at all
+            (REPEATS_FAILURE): the same grasp on an object that has not moved fails the same way, and
+            a second failure in a row ends the run; null = such candidates are only tried last.
+        failed_grasp_repeat_deg: the orientation half of that test.
         observed_friction_mu: candidates whose fingertips meet observed surfaces of both views that
             need at most this force-closure friction (``estimator.observed.observed_contact_mu``)
             are tried first, each group best score first; null = the estimator's order alone.
@@ -152,6 +157,8 @@ class SelectionConfig:
     collision_check: bool = True
     collision_voxel_m: float = 0.004
     failed_grasp_radius_m: float = 0.03
+    failed_grasp_repeat_m: float | None = None
+    failed_grasp_repeat_deg: float = 30.0
     observed_friction_mu: float | None = None
     ranker: Path | None = None
     min_probability: float = 0.0
@@ -167,6 +174,11 @@ class SelectionConfig:
               f"must be in [0, 0.03] m, got {self.max_width_excess_m}")
         check(0 < self.max_tilt_deg <= 90, "max_tilt_deg", f"must be in (0, 90], got {self.max_tilt_deg}")
         check(self.collision_voxel_m > 0, "collision_voxel_m", "must be > 0")
+        check(self.failed_grasp_repeat_m is None or 0 < self.failed_grasp_repeat_m <= self.failed_grasp_radius_m,
+              "failed_grasp_repeat_m", f"must be in (0, failed_grasp_radius_m = {self.failed_grasp_radius_m}] m, "
+              f"got {self.failed_grasp_repeat_m}")
+        check(0 < self.failed_grasp_repeat_deg <= 90, "failed_grasp_repeat_deg",
+              f"must be in (0, 90], got {self.failed_grasp_repeat_deg}")
         check(self.observed_friction_mu is None or 0 < self.observed_friction_mu <= 2.0, "observed_friction_mu",
               f"must be in (0, 2] or null, got {self.observed_friction_mu}")
 

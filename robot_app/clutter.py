@@ -401,7 +401,7 @@ class ClutterRemoval:
         ``clouds`` = (ref cloud, aux cloud, T_ref_aux) as the estimator got them."""
         grasps_base = grasps_ref.transformed(views.T_base_ref)
         with self._enter(State.SELECT):
-            failed = np.array(self._n.failed_grasps).reshape(-1, 3)
+            failed = np.array(self._n.failed_grasps).reshape(-1, 4, 4)
             surface = None
             if self.ranker is not None or self.cfg.selection.observed_friction_mu is not None or self.on_candidates:
                 surface = ObservedSurface.from_views(views_in_ref(*clouds), around=grasps_ref)
@@ -494,7 +494,7 @@ class ClutterRemoval:
             n.consecutive_failures = 0
         else:
             n.consecutive_failures += 1
-            n.failed_grasps.append(T_base_grasp[:3, 3].copy())
+            n.failed_grasps.append(np.array(T_base_grasp, dtype=np.float64))
         record = {"cycle": n.cycles, "outcome": outcome.name, "attempts": n.attempts, "successes": n.successes,
                   "candidates": len(grasps), "chosen": index}
         self.log.event("attempt", **record)

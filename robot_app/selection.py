@@ -3,7 +3,9 @@
 Filters, cheapest first: score, width (gripper opening), grasp centre inside the workspace,
 and approach tilt from straight down.  IK reachability, limits, table collision and the sweep of
 the opened gripper against the observed cloud are decided by planning, candidate by candidate, in
-``ClutterRemoval``; earlier failures push nearby candidates to the end.
+``ClutterRemoval``; earlier failures push nearby candidates to the end, and with
+``selection.failed_grasp_repeat_m`` a candidate that repeats one (same place, same orientation up to
+the fingers' swap) is dropped.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from estimator.cell import CellConfig
-from estimator.geometry import make_transform
+from estimator.geometry import make_transform, rotation_angle
 from estimator.grasp import GraspSet
 from estimator.gripper import GripperConfig
 from robot_app.app_config import AppConfig
@@ -29,6 +31,7 @@ class CandidateRejection(enum.Enum):
     OUTSIDE_WORKSPACE = "OUTSIDE_WORKSPACE"
     TILT = "TILT"
     LOW_PROBABILITY = "LOW_PROBABILITY"
+    REPEATS_FAILURE = "REPEATS_FAILURE"
     SAFETY = "SAFETY"
 
 
@@ -52,10 +55,10 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
         gripper: the gripper model (opening).
         cfg: the app config (selection section).
         cell: the work cell (workspace box).
-        failed_base: (F, 3) execution positions (``execution_pose``) of grasps that failed earlier in
-            the run; candidates within
-            ``selection.failed_grasp_radius_m`` of one go after all others, so a failure is not
-            simply repeated.
+        failed_base: (F, 4, 4) execution poses (``execution_pose``) of grasps that failed earlier in
+            the run; candidates within ``selection.failed_grasp_radius_m`` of one go after all
+            others, so a failure is not simply repeated, and those that repeat one
+            (``selection.failed_grasp_repeat_m`` / ``_deg``) are dropped.
         preferred: (N,) bool, candidates to try before the others; None = key order alone.
         key: (N,) the order to try candidates in, highest first (a grasp ranker's probability:
             ``selection.min_probability`` applies to it); None = the estimator's score.
@@ -85,8 +88,18 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
         else:
             out.append((int(i), execution_pose(grasps_base, int(i))))
     if failed_base is not None and len(failed_base) and out:
-        t = np.array([T[:3, 3] for _, T in out])
-        near = np.min(np.linalg.norm(t[:, None] - np.asarray(failed_base)[None], axis=2), axis=1)
-        retry = near < sel.failed_grasp_radius_m
+        failed = np.asarray(failed_base, dtype=np.float64).reshape(-1, 4, 4)
+        T = np.array([T for _, T in out])
+        dist = np.linalg.norm(T[:, None, :3, 3] - failed[None, :, :3, 3], axis=2)  # (candidates, failures)
+        if sel.failed_grasp_repeat_m is not None:
+            # the half turn about the approach swaps the fingers: the same grasp
+            turned = failed[:, :3, :3] * np.array([1.0, -1.0, -1.0])
+            angle = np.minimum(rotation_angle(T[:, None, :3, :3], failed[None, :, :3, :3]),
+                               rotation_angle(T[:, None, :3, :3], turned[None]))
+            repeat = np.any((dist < sel.failed_grasp_repeat_m) & (angle < np.deg2rad(sel.failed_grasp_repeat_deg)),
+                            axis=1)
+            rejected[CandidateRejection.REPEATS_FAILURE] += int(repeat.sum())
+            out, dist = [c for c, r in zip(out, repeat) if not r], dist[~repeat]
+        retry = np.min(dist, axis=1) < sel.failed_grasp_radius_m if len(out) else np.zeros(0, bool)
         out = [c for c, r in zip(out, retry) if not r] + [c for c, r in zip(out, retry) if r]
     return out, rejected

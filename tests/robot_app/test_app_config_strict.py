@@ -108,3 +108,13 @@ def test_a_ranker_that_is_missing_or_set_beside_the_observed_friction_fails_at_l
         load_app_config(_demo(tmp_path, selection={"min_probability": 0.3}))
     with pytest.raises(ConfigError, match=r"selection\.min_probability.*must be in \[0, 1\), got 1\.0"):
         load_app_config(_demo(tmp_path, selection={"ranker": "ranker.pt", "min_probability": 1.0}))
+
+
+def test_a_failed_grasp_repeat_test_outside_its_range_fails_at_load(tmp_path):
+    with pytest.raises(ConfigError, match=r"selection\.failed_grasp_repeat_m.*must be in \(0, failed_grasp_radius_m "
+                                          r"= 0\.03\] m, got 0\.05"):
+        load_app_config(_demo(tmp_path, selection={"failed_grasp_repeat_m": 0.05}))
+    with pytest.raises(ConfigError, match=r"selection\.failed_grasp_repeat_deg.*must be in \(0, 90\], got 120"):
+        load_app_config(_demo(tmp_path, selection={"failed_grasp_repeat_m": 0.01, "failed_grasp_repeat_deg": 120}))
+    loaded = load_app_config(_demo(tmp_path, selection={"failed_grasp_repeat_m": 0.01}))
+    assert loaded.selection.failed_grasp_repeat_m == 0.01

@@ -61,3 +61,28 @@ def test_a_ranker_key_replaces_the_score_order_and_min_score_still_applies_to_th
     unlikely = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_probability=0.5))
     kept, rejected = select_candidates(grasps, model.gripper, unlikely, model.cell, key=key)
     assert [i for i, _ in kept] == [1, 3] and rejected == {CandidateRejection.LOW_PROBABILITY: 2}
+
+
+def test_a_failed_grasp_is_not_repeated_and_its_neighbours_go_last():
+    cfg = load_app_config(DEMO)
+    sel = dataclasses.replace(cfg.selection, min_probability=0.0, failed_grasp_repeat_m=0.01,
+                              failed_grasp_repeat_deg=30.0)
+    cfg = dataclasses.replace(cfg, selection=sel)
+    model = RobotModel.from_config(cfg.robot_config)
+    centre = np.asarray(model.cell.table_origin_base_m) + [0.0, 0.0, 0.03]
+    # 0: the failed grasp itself; 1: it with the fingers swapped (a half turn about the approach);
+    # 2: a quarter turn about the approach, same place; 3: the same grasp 2 cm away; 4: 10 cm away
+    angles = np.deg2rad([0.0, 180.0, 90.0, 0.0, 0.0])
+    rotation = viewpoint_to_rotation(np.array([[0.0, 0.0, -1.0]] * 5), angles)
+    offsets = np.array([[0, 0, 0], [0, 0, 0], [0, 0, 0], [0.02, 0, 0], [0.1, 0, 0]])
+    grasps = GraspSet.create(score=[0.9, 0.8, 0.7, 0.6, 0.5], width=0.05, rotation=rotation,
+                             translation=centre + offsets, depth=0.02)
+    first, _ = select_candidates(grasps, model.gripper, cfg, model.cell)
+    assert [i for i, _ in first] == [0, 1, 2, 3, 4]
+    failed = np.array([first[0][1]])  # candidate 0's execution pose failed
+    kept, rejected = select_candidates(grasps, model.gripper, cfg, model.cell, failed)
+    assert [i for i, _ in kept] == [4, 2, 3] and rejected == {CandidateRejection.REPEATS_FAILURE: 2}
+    # without the repeat test, the failed grasp and its twin are only tried last
+    reorder_only = dataclasses.replace(cfg, selection=dataclasses.replace(sel, failed_grasp_repeat_m=None))
+    kept, rejected = select_candidates(grasps, model.gripper, reorder_only, model.cell, failed)
+    assert [i for i, _ in kept] == [4, 0, 1, 2, 3] and not rejected
