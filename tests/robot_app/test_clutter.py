@@ -142,7 +142,14 @@ def test_grasp_in_empty_space_slips_and_two_failures_end_the_run(tmp_path):
     summary, _, events = run(cfg, tmp_path, Beside(), name="ranked")
     assert summary.stop_reason == "NO_VALID_GRASP" and summary.attempts == 0
     assert all(e["rejected"].get("LOW_PROBABILITY", 0) > 0 for e in events if e["kind"] == "candidates")
+    # Tried anyway: it slips, and the demo's repeat test drops the same grasp in the next cycle.
     cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_probability=0.0))
+    summary, _, events = run(cfg, tmp_path, Beside(), name="repeat")
+    assert summary.stop_reason == "NO_VALID_GRASP" and summary.attempts == 1 and summary.successes == 0
+    assert [e["rejected"].get("REPEATS_FAILURE", 0) > 0 for e in events if e["kind"] == "candidates"][:2] == [
+        False, True]
+    # Without the repeat test it is tried last, and so again when it is all there is.
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, failed_grasp_repeat_m=None))
     summary, world, events = run(cfg, tmp_path, Beside())
     assert summary.stop_reason == "CONSECUTIVE_FAILURES" and summary.attempts == 2 and summary.successes == 0
     assert [e["outcome"] for e in events if e["kind"] == "attempt"] == ["SLIPPED", "SLIPPED"]
