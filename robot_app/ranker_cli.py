@@ -177,6 +177,16 @@ def _collect(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _at_least(*checks: tuple[str, int | None, int]) -> bool:
+    """Whether each (flag, value, least) given has value >= least (None: not given); if not, says
+    which in one line on stderr."""
+    for flag, value, least in checks:
+        if value is not None and value < least:
+            print(f"grasp-ranker: {flag} must be >= {least}, got {value}", file=sys.stderr)
+            return False
+    return True
+
+
 def _grids_fit(data: Sequence[Path], features, config, who: str) -> bool:
     """Whether the collected grids have ``config``'s shape; if not, says so in one line on stderr."""
     expected = (4, *config.shape)
@@ -195,11 +205,9 @@ def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     if not 0 <= args.val_fraction < 1:
         print(f"grasp-ranker: --val-fraction must be in [0, 1), got {args.val_fraction}", file=sys.stderr)
         return EXIT_USAGE
-    for flag, value, least in (("--epochs", args.epochs, 1), ("--batch", args.batch, 2),
-                               ("--threads", 1 if args.threads is None else args.threads, 1)):
-        if value < least:  # a batch of one cannot pass batch norm
-            print(f"grasp-ranker: {flag} must be >= {least}, got {value}", file=sys.stderr)
-            return EXIT_USAGE
+    # a batch of one cannot pass batch norm
+    if not _at_least(("--epochs", args.epochs, 1), ("--batch", args.batch, 2), ("--threads", args.threads, 1)):
+        return EXIT_USAGE
     if not (np.isfinite(args.lr) and args.lr > 0):
         print(f"grasp-ranker: --lr must be a positive number, got {args.lr}", file=sys.stderr)
         return EXIT_USAGE
@@ -248,10 +256,9 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     from estimator.ranker import load_ranker, ranking_summary
 
+    if not _at_least(("--threads", args.threads, 1)):
+        return EXIT_USAGE
     if args.threads is not None:
-        if args.threads < 1:
-            print(f"grasp-ranker: --threads must be >= 1, got {args.threads}", file=sys.stderr)
-            return EXIT_USAGE
         torch.set_num_threads(args.threads)
     rankers = [load_ranker(path) for path in args.ranker]
     features, held, group, seeds = load_collected(args.data)
