@@ -1,8 +1,10 @@
-"""Write one benchmark's section of benchmarks/RESULTS.md (atomic, other sections kept)."""
+"""Write one benchmark's section of benchmarks/RESULTS.md (atomic, other sections kept, one writer at a time)."""
 
 from __future__ import annotations
 
+import contextlib
 import datetime
+import fcntl
 import os
 import platform
 import re
@@ -61,18 +63,37 @@ def code_version() -> str:
     return commit + (" + uncommitted changes" if dirty else "")
 
 
+# The code this process runs: what the checkout held when the benchmark started, even if it has
+# changed (a commit, an edit) by the time the benchmark writes its section.
+CODE_AT_START = code_version()
+
+
 def write_section(name: str, lines: list[str], command: str | None = None) -> None:
-    """Replace (or append) the section ``name`` of RESULTS.md with ``lines``."""
+    """Replace (or append) the section ``name`` of RESULTS.md with ``lines``, which ``CODE_AT_START`` gave."""
     command = command or "python " + " ".join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]])
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     body = "\n".join(
         [f"<!-- BEGIN {name} -->", f"## {name}", "", f"- command: `{command}`", f"- machine: {machine()}",
-         f"- date: {stamp}", f"- code: {code_version()}", "", *lines, f"<!-- END {name} -->"]
+         f"- date: {stamp}", f"- code: {CODE_AT_START}", "", *lines, f"<!-- END {name} -->"]
     )
-    text = RESULTS.read_text() if RESULTS.exists() else HEADER
     pattern = re.compile(rf"<!-- BEGIN {re.escape(name)} -->.*?<!-- END {re.escape(name)} -->", re.S)
-    text = pattern.sub(lambda _: body, text) if pattern.search(text) else text.rstrip("\n") + "\n\n" + body + "\n"
-    atomic_write_text(RESULTS, text)
+    with _one_writer():
+        text = RESULTS.read_text() if RESULTS.exists() else HEADER
+        text = pattern.sub(lambda _: body, text) if pattern.search(text) else text.rstrip("\n") + "\n\n" + body + "\n"
+        atomic_write_text(RESULTS, text)
+
+
+@contextlib.contextmanager
+def _one_writer():
+    """Holds an exclusive lock on RESULTS.md's folder: benchmarks run side by side, and two of them
+    reading and rewriting the file at once would lose one's section.  The folder is locked, not the
+    file, because each write replaces the file."""
+    fd = os.open(RESULTS.parent, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import subprocess
+import threading
 import time
 
 import pytest
@@ -30,6 +31,7 @@ def results(tmp_path, monkeypatch):
     git("commit", "-qm", "first")
     monkeypatch.setattr(module, "REPO", repo)
     monkeypatch.setattr(module, "RESULTS", repo / "benchmarks" / "RESULTS.md")
+    monkeypatch.setattr(module, "CODE_AT_START", module.code_version())  # as if the benchmark started now
     return module, repo, git("rev-parse", "--short", "HEAD")
 
 
@@ -45,6 +47,32 @@ def test_a_section_names_the_commit_and_whether_the_code_differs_from_it(results
     assert module.code_version() == commit
     (repo / "code.py").write_text("x = 2\n")
     assert module.code_version() == f"{commit} + uncommitted changes"
+
+
+def test_a_section_names_the_code_the_benchmark_started_with(results):
+    module, repo, commit = results
+    (repo / "code.py").write_text("x = 2\n")  # edited while the benchmark runs
+    module.write_section("demo", ["- 1 number"], command="python benchmarks/demo.py")
+    assert f"- code: {commit}\n" in module.RESULTS.read_text()
+
+
+def test_benchmarks_writing_at_once_keep_every_section(results, monkeypatch):
+    module, _, _ = results
+    write = module.atomic_write_text
+
+    def slow_write(path, text):  # widens the read -> write window that a second writer could fall into
+        time.sleep(0.02)
+        write(path, text)
+
+    monkeypatch.setattr(module, "atomic_write_text", slow_write)
+    writers = [threading.Thread(target=module.write_section, args=(f"bench_{i}", [f"- number {i}"], "python b.py"))
+               for i in range(6)]
+    for w in writers:
+        w.start()
+    for w in writers:
+        w.join()
+    text = module.RESULTS.read_text()
+    assert all(f"<!-- BEGIN bench_{i} -->" in text and f"- number {i}\n" in text for i in range(6))
 
 
 def test_outside_a_git_checkout_the_code_is_unknown(results, tmp_path, monkeypatch):
