@@ -11,8 +11,8 @@ from scipy.spatial import cKDTree
 
 from estimator.cell import Box
 
-__all__ = ["ball_pairs", "cloud_from_depth", "depth_image_points", "fit_table_plane", "sample_indices",
-           "sample_points", "voxel_downsample", "voxel_first_indices"]
+__all__ = ["ball_pairs", "cloud_from_depth", "depth_image_points", "fit_table_plane", "measured_pixels",
+           "pixel_points", "sample_indices", "sample_points", "voxel_downsample", "voxel_first_indices"]
 
 
 def _intrinsics(K: ArrayLike) -> NDArray[np.float64]:
@@ -38,6 +38,25 @@ def _back_project(u: NDArray, v: NDArray, z: NDArray, K: NDArray[np.float64]) ->
     return np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=-1)
 
 
+def measured_pixels(depth_m: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.floating]]:
+    """(u, v, z): column and row (N,) and depth (N,) [m, the image's dtype] of the pixels of an
+    (H, W) float depth image that have a measurement (finite, > 0), in row-major order."""
+    depth = np.asarray(depth_m)
+    if depth.ndim != 2:
+        raise ValueError(f"depth_m must be an (H, W) image, got shape {depth.shape}")
+    if not np.issubdtype(depth.dtype, np.floating):
+        raise ValueError(f"depth_m must be float metres, got {depth.dtype} (millimetres? divide by 1000)")
+    valid = np.isfinite(depth) & (depth > 0)
+    v, u = np.nonzero(valid)  # only the measured pixels: this runs on every capture
+    return u, v, depth[valid]
+
+
+def pixel_points(u: NDArray, v: NDArray, z: NDArray, K: ArrayLike) -> NDArray[np.float64]:
+    """(N, 3) camera-frame points [m] of pixels (u, v) (N,) at depth z (N,) [m]: the back-projection
+    of :func:`depth_image_points`."""
+    return _back_project(u, v, np.asarray(z, dtype=np.float64), _intrinsics(K))
+
+
 def cloud_from_depth(
     depth_m: ArrayLike,
     K: ArrayLike,
@@ -55,15 +74,7 @@ def cloud_from_depth(
     Returns:
         (N, 3) float64 points in the camera frame [m], in row-major pixel order.
     """
-    depth = np.asarray(depth_m)
-    if depth.ndim != 2:
-        raise ValueError(f"depth_m must be an (H, W) image, got shape {depth.shape}")
-    if not np.issubdtype(depth.dtype, np.floating):
-        raise ValueError(f"depth_m must be float metres, got {depth.dtype} (millimetres? divide by 1000)")
-    K = _intrinsics(K)
-    valid = np.isfinite(depth) & (depth > 0)
-    v, u = np.nonzero(valid)  # only the measured pixels: this runs on every capture
-    points = _back_project(u, v, depth[valid].astype(np.float64), K)
+    points = pixel_points(*measured_pixels(depth_m), K)
     if workspace is not None:
         points = points[workspace.contains(points, T_box_camera)]
     return points

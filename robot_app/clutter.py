@@ -38,7 +38,7 @@ from estimator.cell import Box
 from estimator.geometry import invert, look_at, transform_points
 from estimator.grasp import GraspSet
 from estimator.observed import ObservedSurface, observed_contact_mu, views_in_ref
-from estimator.pointcloud import cloud_from_depth, voxel_first_indices
+from estimator.pointcloud import measured_pixels, pixel_points, voxel_first_indices
 from robot_app.app_config import AppConfig, ObservationConfig
 from robot_app.aux_view import occluded_seen
 from robot_app.backends.base import BackendError, Camera, Gripper, RGBDFrame
@@ -223,8 +223,11 @@ def plan_observation_poses(
 
 @dataclass
 class _Views:
-    ref: RGBDFrame
-    aux: RGBDFrame | None
+    """Both captures: each measured pixel's point in its camera frame (N, 3) [m], depth scale
+    corrected, and the camera poses and joints they were taken at."""
+
+    ref_cam: NDArray[np.float64]
+    aux_cam: NDArray[np.float64] | None
     T_base_ref: NDArray[np.float64]
     T_base_aux: NDArray[np.float64] | None
     q_ref: NDArray[np.float64]
@@ -301,18 +304,22 @@ class ClutterRemoval:
             raise _Fault(str(exc)) from None
 
     # -- perception ------------------------------------------------------------------------
-    def _capture(self, view: str) -> tuple[RGBDFrame, NDArray, NDArray]:
-        """(frame, measured joints, T_base_camera): the pose the arm really reached, from the
-        joints and the hand-eye calibration, and the frame, both refined on the table plane
+    def _capture(self, view: str) -> tuple[RGBDFrame, NDArray, NDArray, NDArray]:
+        """(frame, its measured pixels' points (N, 3) in the camera frame, measured joints,
+        T_base_camera): the pose the arm really reached, from the joints and the hand-eye
+        calibration, and the frame and points, all refined on the table plane
         (``observation.table_refine``: the pose levelled, the depth divided by its scale)."""
         frame = self.camera.read(timeout_s=5.0)
         q_meas = self.robot.joint_positions()
         T_kinematic = self.model.fk(q_meas, "camera")
         obs = self.cfg.observation
+        # one back-projection for the refinement and the estimator's crop (``_clouds``)
+        u, v, z = measured_pixels(frame.depth_m)
+        points_cam = pixel_points(u, v, z, frame.intrinsics.K)
         fix = None
         if obs.table_refine:
-            points_cam = cloud_from_depth(frame.depth_m, frame.intrinsics.K, self._crop_box(), T_kinematic)
-            fix = refine_on_table(points_cam, T_kinematic, self.model.cell.table_z_base_m,
+            near = points_cam[self._crop_box().contains(points_cam, T_kinematic)]
+            fix = refine_on_table(near, T_kinematic, self.model.cell.table_z_base_m,
                                   max_tilt_deg=obs.table_refine_max_tilt_deg,
                                   max_scale_error=obs.table_refine_max_scale_error, seed=self._n.cycles)
             self.log.event("table_refine", cycle=self._n.cycles, view=view, applied=fix.applied,
@@ -329,7 +336,9 @@ class ClutterRemoval:
                             T_kinematic, depth_scale)
         if depth_scale != 1.0:
             frame = dataclasses.replace(frame, depth_m=frame.depth_m / depth_scale)
-        return frame, q_meas, T_base_camera
+            # each pixel's depth scaled as the frame's is: the same numbers as back-projecting the frame
+            points_cam = pixel_points(u, v, z / depth_scale, frame.intrinsics.K)
+        return frame, points_cam, q_meas, T_base_camera
 
     def _crop_box(self) -> Box:
         """The box (base frame) both clouds are cropped to."""
@@ -341,15 +350,15 @@ class ClutterRemoval:
         T_ref_aux; the scene points of both views in base; the reference view's object points in base)."""
         box = self._crop_box()
 
-        def crop(frame: RGBDFrame, T_base_cam: NDArray) -> tuple[NDArray, NDArray]:
-            p_cam = cloud_from_depth(frame.depth_m, frame.intrinsics.K, box, T_base_cam)
+        def crop(points_cam: NDArray, T_base_cam: NDArray) -> tuple[NDArray, NDArray]:
+            p_cam = points_cam[box.contains(points_cam, T_base_cam)]
             return p_cam, transform_points(T_base_cam, p_cam)
 
-        ref_cam, ref_base = crop(views.ref, views.T_base_ref)
+        ref_cam, ref_base = crop(views.ref_cam, views.T_base_ref)
         objects = ref_base[ref_base[:, 2] > self.model.cell.table_z_base_m + self.cfg.segmentation.min_object_height_m]
-        if views.aux is None:
+        if views.aux_cam is None:
             return ref_cam, None, None, ref_base, objects
-        aux_cam, aux_base = crop(views.aux, views.T_base_aux)
+        aux_cam, aux_base = crop(views.aux_cam, views.T_base_aux)
         T_ref_aux = invert(views.T_base_ref) @ views.T_base_aux
         return ref_cam, aux_cam, T_ref_aux, np.concatenate([ref_base, aux_base]), objects
 
@@ -371,14 +380,14 @@ class ClutterRemoval:
         with self._enter(State.MOVE_REF):
             self._move_to(poses.q_ref)
         with self._enter(State.CAPTURE_REF):
-            ref, q_ref_meas, T_base_ref = self._capture("ref")
-        aux = T_base_aux = q_aux_meas = None
+            ref, ref_cam, q_ref_meas, T_base_ref = self._capture("ref")
+        aux_cam = T_base_aux = q_aux_meas = None
         if poses.aux:
             with self._enter(State.MOVE_AUX):
                 self._move_to(self._choose_aux(poses, ref, T_base_ref))
             with self._enter(State.CAPTURE_AUX):
-                aux, q_aux_meas, T_base_aux = self._capture("aux")
-        return _Views(ref, aux, T_base_ref, T_base_aux, q_ref_meas, q_aux_meas)
+                _, aux_cam, q_aux_meas, T_base_aux = self._capture("aux")
+        return _Views(ref_cam, aux_cam, T_base_ref, T_base_aux, q_ref_meas, q_aux_meas)
 
     def _candidate_order(self, grasps_ref: GraspSet, surface: ObservedSurface | None,
                          ) -> tuple[NDArray[np.bool_] | None, NDArray | None]:

@@ -24,6 +24,7 @@ from estimator.inference import (
     voxel_downsample,
 )
 from estimator.model.config import CollisionConfig, InferenceConfig, load_estimator_config
+from estimator.pointcloud import measured_pixels, pixel_points
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "configs/estimator/tiny.yaml"
@@ -67,6 +68,21 @@ def test_cloud_from_depth_back_projects_and_crops():
         cloud_from_depth(np.zeros((5, 7), dtype=np.uint16), K)
     with pytest.raises(ValueError, match="intrinsic"):
         cloud_from_depth(depth, np.eye(2))
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("scale", [1.0137, np.float64(0.9871)])
+def test_measured_pixels_rescaled_give_the_rescaled_images_cloud_exactly(dtype, scale):
+    # the app back-projects a capture once and rescales its pixels' depth after the table
+    # refinement: its cloud must be the one of the rescaled image, to the last bit
+    rng = np.random.default_rng(0)
+    depth = rng.uniform(0.3, 1.2, (48, 64)).astype(dtype)
+    depth[rng.random(depth.shape) < 0.2] = 0.0
+    K64 = np.array([[60.0, 0.0, 31.7], [0.0, 61.0, 23.2], [0.0, 0.0, 1.0]])
+    u, v, z = measured_pixels(depth)
+    assert z.dtype == dtype and len(u) == np.count_nonzero(depth)
+    np.testing.assert_array_equal(pixel_points(u, v, z, K64), cloud_from_depth(depth, K64))
+    np.testing.assert_array_equal(pixel_points(u, v, z / scale, K64), cloud_from_depth(depth / scale, K64))
 
 
 def test_sample_points_and_voxel_downsample():
