@@ -72,8 +72,10 @@ SKIPPED: dict[str, str] = {
     "pytest -m hardware": "needs the lab robot and camera",
     "python benchmarks/app.py --seeds 30-49": "a benchmark over twenty seeds, about 3 min",
     "python benchmarks/app.py --seeds 2000-2059": "a benchmark over sixty seeds, about 8 min",
-    "python benchmarks/app.py --estimator model_free --seeds 30-49 --section app_demo_model_free_30_49":
-        "a benchmark over twenty seeds, about 2 min",
+    "python benchmarks/app.py --seeds 30-109 --checkpoint checkpoints/cpu_small_crossview.pt":
+        "a benchmark over eighty seeds, about 30 min",
+    "python benchmarks/app.py --seeds 30-109 --estimator model_free --section app_demo_model_free_30_109":
+        "a benchmark over eighty seeds, about 12 min",
     "python benchmarks/app.py --min-probability 0.6 --seeds 30-49": "a benchmark over twenty seeds, about 3 min",
     "python benchmarks/mock_ceiling.py": "a dense grasp search over twenty scenes, about 30 min on 2 cores",
     "python benchmarks/eval_agreement.py --data data/cpu --preset cpu": _CPU_DATA,
