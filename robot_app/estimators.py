@@ -12,7 +12,7 @@ from estimator.gripper import GripperConfig
 from robot_app.app_config import EstimatorSpec
 from robot_app.clutter import GraspPredictor
 
-__all__ = ["HybridEstimator", "make_estimator"]
+__all__ = ["HybridEstimator", "SingleThreaded", "make_estimator"]
 
 
 class HybridEstimator:
@@ -41,6 +41,26 @@ class HybridEstimator:
             return GraspSet.concatenate([job.result() for job in jobs])
 
 
+class SingleThreaded:
+    """An estimator whose calls run with one thread in each native pool (OpenBLAS, torch's OpenMP):
+    how ``estimator.type: learned`` runs the network.
+
+    The cpu_small networks gain nothing from a second thread, and a spare one spin-waits on a core
+    that another process needs.  On 2 cores, ``python benchmarks/app.py --seeds 30-33 --checkpoint
+    checkpoints/cpu_small_crossview.pt`` estimated in 0.365 and 0.364 s per cycle with torch's
+    default 2 threads and 0.328 and 0.381 s with one, taking turns (2026-12-24, the same runs seed
+    for seed); with a second such benchmark on the cores, 5.5-6.3 s with 2 threads and 0.51 s with one.
+    """
+
+    def __init__(self, inner: GraspPredictor) -> None:
+        self.inner = inner
+        self.name = inner.name
+
+    def predict(self, ref: NDArray, aux: NDArray | None = None, T_ref_aux: NDArray | None = None) -> GraspSet:
+        with threadpool_limits(1):
+            return self.inner.predict(ref, aux, T_ref_aux)
+
+
 def _one_openmp_thread(part: GraspPredictor, ref: NDArray, aux: NDArray | None, T_ref_aux: NDArray | None) -> GraspSet:
     with threadpool_limits(1, user_api="openmp"):
         return part.predict(ref, aux, T_ref_aux)
@@ -61,4 +81,4 @@ def make_estimator(spec: EstimatorSpec, gripper: GripperConfig) -> GraspPredicto
     if not spec.checkpoint.exists():
         raise FileNotFoundError(f"estimator checkpoint not found: {spec.checkpoint}")
     learned = estimator.load(spec.checkpoint, device=spec.device)
-    return learned if spec.type == "learned" else HybridEstimator(learned, _model_free(spec, gripper))
+    return SingleThreaded(learned) if spec.type == "learned" else HybridEstimator(learned, _model_free(spec, gripper))

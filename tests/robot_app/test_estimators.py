@@ -1,4 +1,4 @@
-"""robot_app.estimators: the hybrid estimator's merged proposals and its config."""
+"""robot_app.estimators: the hybrid estimator's merged proposals and its config, and the learned one's threads."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from estimator.config import ConfigError
 from estimator.geometry import viewpoint_to_rotation
 from estimator.grasp import GraspSet
 from robot_app.app_config import EstimatorSpec
-from robot_app.estimators import HybridEstimator
+from robot_app.estimators import HybridEstimator, SingleThreaded
 
 
 class Fixed:
@@ -46,6 +46,18 @@ def test_the_hybrid_runs_its_parts_with_single_threaded_native_pools_and_restore
     HybridEstimator(net, sampler).predict(np.zeros((10, 3)))
     for part in (net, sampler):
         assert part.pools == {"blas": {1}, "openmp": {1}}
+    assert _pool_threads() == before
+
+
+def test_a_single_threaded_estimator_runs_with_single_threaded_native_pools_and_restores_them():
+    torch.ones(1)  # torch's OpenMP is loaded
+    before = _pool_threads()
+    net = Fixed("net", 2, 0.4)
+    alone = SingleThreaded(net)
+    ref, aux, T = np.zeros((10, 3)), np.ones((5, 3)), np.eye(4)
+    np.testing.assert_array_equal(alone.predict(ref, aux, T).score, [0.4, 0.4])
+    assert net.pools == {"blas": {1}, "openmp": {1}} and alone.name == "net"
+    assert net.seen[0][0] is ref and net.seen[0][1] is aux and net.seen[0][2] is T
     assert _pool_threads() == before
 
 
