@@ -2,6 +2,7 @@
 
     python benchmarks/app.py [--config configs/app/mock_demo.yaml] [--seeds 0-9] [--checkpoint C.pt]
         [--estimator model_free|learned|hybrid] [--ranker R.pt | --observed-friction-mu MU] [--min-probability P]
+        [--min-probability-after-failure P]
 
 Every run uses the config's mock world (noise and camera-mount error as configured) with the
 scene seed replaced; the estimator is the config's, or the one ``--estimator`` / ``--checkpoint``
@@ -11,8 +12,10 @@ name (``--checkpoint`` alone runs that checkpoint ``learned``).  The section of 
 ``--ranker`` (order the candidates with that grasp ranker) or ``--observed-friction-mu`` (order
 them by observed contacts, without a ranker) changes the config's order, by ``_p<P>`` when
 ``--min-probability`` changes the ranker's threshold (``selection.min_probability``: the trade of
-objects cleared for grasp success), and by the seeds (``_30_49``) unless they are the default 0-9.  Stage times are
-per cycle, averaged over all cycles of all runs: capture (moves to both views + frames), estimate, select+plan, execute.
+objects cleared for grasp success), by ``_pf<P>`` when ``--min-probability-after-failure`` changes
+the threshold that holds while the last attempt failed, and by the seeds (``_30_49``) unless they
+are the default 0-9.  Stage times are per cycle, averaged over all cycles of all runs: capture
+(moves to both views + frames), estimate, select+plan, execute.
 
 ``--oracle-ranking`` is a diagnostic of the analytic mock: before planning, only the candidates the
 mock would hold (``MockWorld.analytic_grasps`` at the grasp's execution pose and opening) stay, in
@@ -76,7 +79,9 @@ def bench_config(parser: argparse.ArgumentParser, args: argparse.Namespace):
     if args.ranker is not None or args.observed_friction_mu is not None:
         ranker = None if args.ranker is None else args.ranker.resolve()
         selection = dataclasses.replace(cfg.selection, ranker=ranker, observed_friction_mu=args.observed_friction_mu,
-                                        min_probability=0.0 if ranker is None else cfg.selection.min_probability)
+                                        min_probability=0.0 if ranker is None else cfg.selection.min_probability,
+                                        min_probability_after_failure=None if ranker is None
+                                        else cfg.selection.min_probability_after_failure)
         if selection != cfg.selection:
             default_section += "_observed_mu" if ranker is None else f"_{ranker.stem}"
         cfg = dataclasses.replace(cfg, selection=selection)
@@ -86,6 +91,14 @@ def bench_config(parser: argparse.ArgumentParser, args: argparse.Namespace):
         except ConfigError as exc:  # out of [0, 1), or no ranker to rate the candidates
             parser.error(f"--min-probability: {exc}")
         default_section += f"_p{args.min_probability:g}".replace(".", "_")
+        cfg = dataclasses.replace(cfg, selection=selection)
+    after = args.min_probability_after_failure
+    if after is not None and after != cfg.selection.probability_floor(after_failure=True):
+        try:
+            selection = dataclasses.replace(cfg.selection, min_probability_after_failure=after)
+        except ConfigError as exc:
+            parser.error(f"--min-probability-after-failure: {exc}")
+        default_section += f"_pf{after:g}".replace(".", "_")
         cfg = dataclasses.replace(cfg, selection=selection)
     if args.seeds != parser.get_default("seeds"):
         default_section += "_" + args.seeds.replace("-", "_").replace(",", "_")
@@ -108,6 +121,9 @@ def make_parser() -> argparse.ArgumentParser:
     parser.add_argument("--min-probability", type=float, default=None,
                         help="try no candidate the ranker rates below this instead of the config's "
                              "selection.min_probability")
+    parser.add_argument("--min-probability-after-failure", type=float, default=None,
+                        help="override selection.min_probability_after_failure "
+                             "(the ranker's threshold while the last attempt failed)")
     parser.add_argument("--oracle-ranking", action="store_true",
                         help="diagnostic: plan only candidates the analytic mock would hold (module docstring)")
     parser.add_argument("--section", default=None,
@@ -124,7 +140,8 @@ def main() -> int:
             parser.error("--oracle-ranking needs the analytic mock (mock.physics: none)")
         section = args.section or f"{section}_oracle_ranking"
         # the ceiling of the candidates: the oracle keeps every held one, however the ranker rates it
-        cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_probability=0.0))
+        cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_probability=0.0,
+                                                                     min_probability_after_failure=None))
         current: list = []
         robot_app.clutter.select_candidates = oracle_selection(robot_app.clutter.select_candidates,
                                                                lambda: current[-1])
@@ -157,7 +174,9 @@ def main() -> int:
         f"camera-mount error {mock.mount_error_m * 1e3:.1f} mm / {mock.mount_error_deg} deg, "
         f"friction mu {mock.friction_mu}, scene {mock.scene.layout} x {mock.scene.num_objects} "
         f"({mock.scene.object_split} objects); candidate order: "
-        + (f"ranker {repo_path(cfg.selection.ranker)} (min probability {cfg.selection.min_probability:g})"
+        + (f"ranker {repo_path(cfg.selection.ranker)} (min probability {cfg.selection.min_probability:g}"
+           + ("" if cfg.selection.min_probability_after_failure is None
+              else f", {cfg.selection.min_probability_after_failure:g} after a failure") + ")"
            if cfg.selection.ranker is not None
            else f"selection.observed_friction_mu {cfg.selection.observed_friction_mu}")
         + ("; **oracle ranking** (only candidates the mock would hold are planned)" if args.oracle_ranking else ""),

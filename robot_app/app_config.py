@@ -147,6 +147,10 @@ class SelectionConfig:
         min_probability: with a ranker, candidates it rates less likely than this to hold are not
             tried (LOW_PROBABILITY): a run then ends with no valid grasp rather than with failed
             attempts that may also push the objects around; 0 = try them all.
+        min_probability_after_failure: the same floor while the last attempt failed (at least
+            ``min_probability``; null = ``min_probability``): after a failure the next one may end
+            the run (``stop.max_consecutive_failures``), and the failure is evidence that the ranker
+            overrates what it sees in this scene.
     """
 
     max_candidates: int = 30
@@ -162,6 +166,7 @@ class SelectionConfig:
     observed_friction_mu: float | None = None
     ranker: Path | None = None
     min_probability: float = 0.0
+    min_probability_after_failure: float | None = None
 
     def __post_init__(self) -> None:
         check(self.ranker is None or self.observed_friction_mu is None, "ranker",
@@ -169,6 +174,12 @@ class SelectionConfig:
         check(0 <= self.min_probability < 1, "min_probability", f"must be in [0, 1), got {self.min_probability}")
         check(self.min_probability == 0 or self.ranker is not None, "min_probability",
               "needs selection.ranker (it is the ranker's probability)")
+        if self.min_probability_after_failure is not None:
+            check(self.min_probability <= self.min_probability_after_failure < 1, "min_probability_after_failure",
+                  f"must be in [min_probability = {self.min_probability}, 1) or null, "
+                  f"got {self.min_probability_after_failure}")
+            check(self.ranker is not None, "min_probability_after_failure",
+                  "needs selection.ranker (it is the ranker's probability)")
         check(self.max_candidates >= 1, "max_candidates", "must be >= 1")
         check(0 <= self.max_width_excess_m <= 0.03, "max_width_excess_m",
               f"must be in [0, 0.03] m, got {self.max_width_excess_m}")
@@ -181,6 +192,13 @@ class SelectionConfig:
               f"must be in (0, 90], got {self.failed_grasp_repeat_deg}")
         check(self.observed_friction_mu is None or 0 < self.observed_friction_mu <= 2.0, "observed_friction_mu",
               f"must be in (0, 2] or null, got {self.observed_friction_mu}")
+
+    def probability_floor(self, after_failure: bool) -> float:
+        """The least ranker probability a candidate needs: ``min_probability``, or
+        ``min_probability_after_failure`` (when set) while the last attempt failed."""
+        if after_failure and self.min_probability_after_failure is not None:
+            return self.min_probability_after_failure
+        return self.min_probability
 
 
 @dataclass(frozen=True)

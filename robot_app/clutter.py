@@ -415,8 +415,9 @@ class ClutterRemoval:
             if self.ranker is not None or self.cfg.selection.observed_friction_mu is not None or self.on_candidates:
                 surface = ObservedSurface.from_views(views_in_ref(*clouds), around=grasps_ref)
             preferred, key = self._candidate_order(grasps_ref, surface)
+            sel, after_failure = self.cfg.selection, self._n.consecutive_failures > 0
             ranked, rejected = select_candidates(grasps_base, self.model.gripper, self.cfg, self.model.cell, failed,
-                                                 preferred, key)
+                                                 preferred, key, after_failure)
             scene = None
             if self.cfg.selection.collision_check:
                 scene = scene_base[voxel_first_indices(scene_base, self.cfg.selection.collision_voxel_m)]
@@ -424,7 +425,8 @@ class ClutterRemoval:
                        rejected={r.name: int(n) for r, n in rejected.items()},
                        **({} if preferred is None else {"observed_preferred": int(preferred.sum())}),
                        **({} if key is None else {"ranked_by": "ranker",
-                                                  "best_probability": float(np.max(key, initial=0.0))}))
+                                                  "best_probability": float(np.max(key, initial=0.0)),
+                                                  "min_probability": sel.probability_floor(after_failure)}))
         if self.on_candidates is not None:
             self.on_candidates(CandidateView(self._n.cycles, grasps_ref, surface, ranked))
         with self._enter(State.PLAN):

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from estimator.config import ConfigError
+from estimator.config import ConfigError, int_at_least
 from estimator.io import atomic_write
 from estimator.model.checkpoint import CheckpointError
 from robot_app.app_config import AppConfig, load_app_config
@@ -132,12 +132,13 @@ def _parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train a ranker on collected candidates")
     t.add_argument("--data", type=Path, nargs="+", required=True, help="folder(s) written by collect")
     t.add_argument("--out", type=Path, required=True, help="checkpoint to write")
-    t.add_argument("--epochs", type=int, default=20)
-    t.add_argument("--batch", type=int, default=256)
+    t.add_argument("--epochs", type=int_at_least(1), default=20)
+    # a batch of one cannot pass batch norm
+    t.add_argument("--batch", type=int_at_least(2), default=256)
     t.add_argument("--lr", type=float, default=1e-3)
     t.add_argument("--val-fraction", type=float, default=0.15, help="fraction of the seeds held out (default 0.15)")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    t.add_argument("--threads", type=int_at_least(1), default=None, help="torch CPU threads (default: torch's)")
     t.add_argument("--init", type=Path, default=None,
                    help="fine-tune: start from this ranker checkpoint's weights (e.g. after the app changed)")
     e = sub.add_parser("eval", help="score rankers on collected candidates")
@@ -146,7 +147,7 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--data", type=Path, nargs="+", required=True, help="folder(s) written by collect")
     e.add_argument("--symmetric", action="store_true",
                    help="average each ranker over the gripper's four symmetric copies (diagnostic; the app does not)")
-    e.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    e.add_argument("--threads", type=int_at_least(1), default=None, help="torch CPU threads (default: torch's)")
     return parser
 
 
@@ -162,7 +163,8 @@ def _collect(args: argparse.Namespace) -> int:
     mock = dict(cfg.mock)
     mock["scene"] = {**mock.get("scene", {}), "object_split": args.objects}
     # every candidate is labelled, the ones the config's ranker would not try too
-    cfg = dataclasses.replace(cfg, mock=mock, selection=dataclasses.replace(cfg.selection, min_probability=0.0))
+    cfg = dataclasses.replace(cfg, mock=mock, selection=dataclasses.replace(cfg.selection, min_probability=0.0,
+                                                                               min_probability_after_failure=None))
     seeds = parse_seeds(args.seeds)
     args.out.mkdir(parents=True, exist_ok=True)
     todo = [s for s in seeds if not (args.out / f"seed_{s}.npz").exists()]
@@ -175,16 +177,6 @@ def _collect(args: argparse.Namespace) -> int:
         total += n
         bar.set_postfix(candidates=total)
     return EXIT_OK
-
-
-def _at_least(*checks: tuple[str, int | None, int]) -> bool:
-    """Whether each (flag, value, least) given has value >= least (None: not given); if not, says
-    which in one line on stderr."""
-    for flag, value, least in checks:
-        if value is not None and value < least:
-            print(f"grasp-ranker: {flag} must be >= {least}, got {value}", file=sys.stderr)
-            return False
-    return True
 
 
 def _grids_fit(data: Sequence[Path], features, config, who: str) -> bool:
@@ -204,9 +196,6 @@ def _train(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
     if not 0 <= args.val_fraction < 1:
         print(f"grasp-ranker: --val-fraction must be in [0, 1), got {args.val_fraction}", file=sys.stderr)
-        return EXIT_USAGE
-    # a batch of one cannot pass batch norm
-    if not _at_least(("--epochs", args.epochs, 1), ("--batch", args.batch, 2), ("--threads", args.threads, 1)):
         return EXIT_USAGE
     if not (np.isfinite(args.lr) and args.lr > 0):
         print(f"grasp-ranker: --lr must be a positive number, got {args.lr}", file=sys.stderr)
@@ -256,8 +245,6 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     from estimator.ranker import load_ranker, ranking_summary
 
-    if not _at_least(("--threads", args.threads, 1)):
-        return EXIT_USAGE
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     rankers = [load_ranker(path) for path in args.ranker]

@@ -47,7 +47,8 @@ def execution_pose(grasps_base: GraspSet, i: int) -> NDArray[np.float64]:
 
 def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppConfig, cell: CellConfig,
                       failed_base: NDArray | None = None, preferred: NDArray | None = None,
-                      key: NDArray | None = None) -> tuple[list[tuple[int, NDArray[np.float64]]], Counter]:
+                      key: NDArray | None = None, after_failure: bool = False,
+                      ) -> tuple[list[tuple[int, NDArray[np.float64]]], Counter]:
     """Candidates that pass the cheap filters, preferred ones first, each group highest key first.
 
     Args:
@@ -63,6 +64,8 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
         key: (N,) the order to try candidates in, highest first (a grasp ranker's probability:
             ``selection.min_probability`` applies to it); None = the estimator's score.
             ``selection.min_score`` always applies to the score.
+        after_failure: the last attempt failed (``selection.min_probability_after_failure``
+            applies instead).
 
     Returns:
         ([(index into grasps_base, T_base_grasp for planning)], Counter of rejections by reason).
@@ -74,6 +77,7 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
     out = []
     first = np.zeros(len(grasps_base), dtype=bool) if preferred is None else np.asarray(preferred, dtype=bool)
     order_key = grasps_base.score if key is None else np.asarray(key, dtype=np.float64)
+    min_probability = sel.probability_floor(after_failure)
     for i in np.lexsort((-order_key, ~first)):  # stable: equal keys keep the estimator's order
         if grasps_base.score[i] < sel.min_score:
             rejected[CandidateRejection.LOW_SCORE] += 1
@@ -83,7 +87,7 @@ def select_candidates(grasps_base: GraspSet, gripper: GripperConfig, cfg: AppCon
             rejected[CandidateRejection.OUTSIDE_WORKSPACE] += 1
         elif -grasps_base.rotation[i][2, 0] < cos_tilt:  # approach . (0, 0, -1)
             rejected[CandidateRejection.TILT] += 1
-        elif key is not None and order_key[i] < sel.min_probability:
+        elif key is not None and order_key[i] < min_probability:
             rejected[CandidateRejection.LOW_PROBABILITY] += 1
         else:
             out.append((int(i), execution_pose(grasps_base, int(i))))

@@ -23,6 +23,7 @@ mock:
 selection:
   ranker: ../../checkpoints/grasp_ranker.pt   # tries the candidates most probable to hold first
   min_probability: 0.45   # and not those it rates below this (README "The grasp ranker")
+  min_probability_after_failure: 0.9   # nor, while the last attempt failed, those below this
   failed_grasp_repeat_m: 0.01   # a grasp within 1 cm and 20 deg of one that failed is not tried again
   failed_grasp_repeat_deg: 20.0
 observation:

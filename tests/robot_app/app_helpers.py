@@ -75,6 +75,12 @@ def app_config(tmp_path: Path, *, scene_file: Path | None = None, faults: list[d
     return dataclasses.replace(cfg, mock=mock, run_root=tmp_path / "runs", **overrides)
 
 
+def unranked(cfg: AppConfig, **selection_changes) -> AppConfig:
+    """``cfg`` without the grasp ranker and its probability floors, with ``selection_changes``."""
+    return dataclasses.replace(cfg, selection=dataclasses.replace(
+        cfg.selection, ranker=None, min_probability=0.0, min_probability_after_failure=None, **selection_changes))
+
+
 class TopObjectEstimator:
     """A scripted estimator: one top-down grasp at the centroid of the points highest above the table.
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 
 import pytest
@@ -10,7 +9,7 @@ import pytest
 import robot_app.clutter
 from robot_app.runlog import read_events
 from robot_app.session import open_session
-from tests.robot_app.app_helpers import REPO, EmptySpaceFirst, app_config, ball_scene
+from tests.robot_app.app_helpers import REPO, EmptySpaceFirst, app_config, ball_scene, unranked
 
 
 @pytest.mark.parametrize("mu", [None, 0.5])  # with and without the observed-contact preference
@@ -19,8 +18,7 @@ def test_oracle_ranking_plans_only_the_grasp_the_mock_holds(tmp_path, monkeypatc
     app = importlib.import_module("app")
     cfg = app_config(tmp_path, scene_file=ball_scene(tmp_path / "ball.json"))
     # the observed-contact order instead of the demo's ranker
-    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None, min_probability=0.0,
-                                                                 observed_friction_mu=mu))
+    cfg = unranked(cfg, observed_friction_mu=mu)
     worlds = []
     monkeypatch.setattr(robot_app.clutter, "select_candidates",
                         app.oracle_selection(robot_app.clutter.select_candidates, lambda: worlds[-1]))
@@ -49,9 +47,27 @@ def test_min_probability_replaces_the_configs_threshold_and_names_the_section(mo
     assert cfg.selection.ranker is not None
 
 
+@pytest.mark.parametrize(("flags", "after", "section"), [
+    ([], 0.9, "app"),
+    (["--min-probability-after-failure", "0.8", "--seeds", "30-49"], 0.8, "app_pf0_8_30_49"),
+    (["--min-probability", "0.3", "--min-probability-after-failure", "0.6"], 0.6, "app_p0_3_pf0_6"),
+    (["--min-probability-after-failure", "0.9"], 0.9, "app"),  # the config's own floor changes nothing
+])
+def test_min_probability_after_failure_replaces_the_configs_and_names_the_section(monkeypatch, flags, after, section):
+    monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
+    app = importlib.import_module("app")
+    parser = app.make_parser()
+    cfg, name = app.bench_config(parser, parser.parse_args(["--config", str(REPO / "configs/app/mock_demo.yaml"),
+                                                            *flags]))
+    assert cfg.selection.probability_floor(after_failure=True) == after and name == section
+
+
 @pytest.mark.parametrize(("flags", "message"), [
     (["--min-probability", "1.5"], "--min-probability: min_probability: must be in [0, 1), got 1.5"),
     (["--observed-friction-mu", "0.5", "--min-probability", "0.5"], "needs selection.ranker"),
+    (["--min-probability-after-failure", "0.3"],
+     "--min-probability-after-failure: min_probability_after_failure: must be in [min_probability = 0.45, 1)"),
+    (["--min-probability", "0.95"], "min_probability_after_failure: must be in [min_probability = 0.95, 1)"),
 ])
 def test_a_min_probability_the_config_rejects_is_one_usage_line(monkeypatch, capsys, flags, message):
     monkeypatch.syspath_prepend(str(REPO / "benchmarks"))

@@ -108,6 +108,12 @@ def test_a_ranker_that_is_missing_or_set_beside_the_observed_friction_fails_at_l
         load_app_config(_demo(tmp_path, selection={"min_probability": 0.3}))
     with pytest.raises(ConfigError, match=r"selection\.min_probability.*must be in \[0, 1\), got 1\.0"):
         load_app_config(_demo(tmp_path, selection={"ranker": "ranker.pt", "min_probability": 1.0}))
+    with pytest.raises(ConfigError, match=r"selection\.min_probability_after_failure.*must be in "
+                                          r"\[min_probability = 0\.5, 1\) or null, got 0\.4"):
+        load_app_config(_demo(tmp_path, selection={"ranker": "ranker.pt", "min_probability": 0.5,
+                                                   "min_probability_after_failure": 0.4}))
+    with pytest.raises(ConfigError, match=r"selection\.min_probability_after_failure.*needs selection\.ranker"):
+        load_app_config(_demo(tmp_path, selection={"min_probability_after_failure": 0.8}))
 
 
 def test_a_failed_grasp_repeat_test_outside_its_range_fails_at_load(tmp_path):

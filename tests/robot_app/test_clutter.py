@@ -27,6 +27,7 @@ from tests.robot_app.app_helpers import (
     cube_scene,
     demo_data,
     robot_with_cell,
+    unranked,
 )
 
 MOTION_STATES = [State.HOME, State.MOVE_REF, State.MOVE_AUX, State.PREGRASP, State.APPROACH, State.LIFT,
@@ -121,8 +122,7 @@ def test_unreachable_best_grasp_falls_through_to_the_next_candidate(tmp_path):
                           translation=[[0.0, -0.6, 0.57]], depth=0.02)
     cfg = app_config(tmp_path, scene_file=cube_scene(tmp_path / "scene.json"))
     # score order (no ranker), so the unreachable grasp is planned first
-    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, workspace_margin_m=1.0, ranker=None,
-                                                                 min_probability=0.0))
+    cfg = unranked(cfg, workspace_margin_m=1.0)
     summary, _, events = run(cfg, tmp_path, TopObjectEstimator(extra=far))
     rejected = [e for e in events if e["kind"] == "candidate_rejected"]
     chosen = [e for e in events if e["kind"] == "chosen"]
@@ -143,7 +143,8 @@ def test_grasp_in_empty_space_slips_and_two_failures_end_the_run(tmp_path):
     assert summary.stop_reason == "NO_VALID_GRASP" and summary.attempts == 0
     assert all(e["rejected"].get("LOW_PROBABILITY", 0) > 0 for e in events if e["kind"] == "candidates")
     # Tried anyway: it slips, and the demo's repeat test drops the same grasp in the next cycle.
-    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_probability=0.0))
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_probability=0.0,
+                                                                 min_probability_after_failure=None))
     summary, _, events = run(cfg, tmp_path, Beside(), name="repeat")
     assert summary.stop_reason == "NO_VALID_GRASP" and summary.attempts == 1 and summary.successes == 0
     assert [e["rejected"].get("REPEATS_FAILURE", 0) > 0 for e in events if e["kind"] == "candidates"][:2] == [
@@ -160,8 +161,7 @@ def test_grasp_in_empty_space_slips_and_two_failures_end_the_run(tmp_path):
 def test_observed_contacts_put_a_lower_scored_grasp_on_the_ball_before_one_in_empty_space(tmp_path, mu):
     cfg = app_config(tmp_path, scene_file=ball_scene(tmp_path / "ball.json"))
     # the observed-contact order instead of the demo's ranker
-    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None, min_probability=0.0,
-                                                                 observed_friction_mu=mu))
+    cfg = unranked(cfg, observed_friction_mu=mu)
     summary, _, events = run(cfg, tmp_path, EmptySpaceFirst(width_m=0.09))
     assert summary.successes == 1
     chosen = [e["index"] for e in events if e["kind"] == "chosen"]
@@ -187,7 +187,7 @@ class _PreferBall:
 
 def test_a_ranker_orders_the_candidates_and_on_candidates_sees_them(tmp_path):
     cfg = app_config(tmp_path, scene_file=ball_scene(tmp_path / "ball.json"))
-    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, ranker=None, min_probability=0.0))
+    cfg = unranked(cfg)
     ranker, views = _PreferBall(), []
     with open_session(cfg, run_dir=tmp_path / "run", estimator=EmptySpaceFirst(width_m=0.09), ranker=ranker,
                       on_candidates=views.append) as session:
@@ -202,6 +202,37 @@ def test_a_ranker_orders_the_candidates_and_on_candidates_sees_them(tmp_path):
     assert len(ranker.given) == len(views) == 1  # the second cycle finds the table clear
     assert [i for i, _ in views[0].ranked] == [1, 0] and len(views[0].grasps_ref) == 2
     assert views[0].surface is ranker.surfaces[0] and len(views[0].surface.points) > 0  # computed once
+
+
+class _Fixed:
+    """A scripted ranker: the same probabilities for every cycle's candidates."""
+
+    def __init__(self, probabilities):
+        self.probabilities = np.asarray(probabilities, dtype=np.float64)
+
+    def probability(self, surface, grasps):
+        return self.probabilities[: len(grasps)]
+
+
+@pytest.mark.parametrize("after_failure", [None, 0.55])
+def test_after_a_failure_the_next_grasp_needs_the_higher_probability_floor(tmp_path, after_failure):
+    cfg = app_config(tmp_path, scene_file=ball_scene(tmp_path / "ball.json"))
+    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(
+        cfg.selection, min_probability=0.3, min_probability_after_failure=after_failure))
+    # rated above the ball grasp, the grasp in empty space is tried first and slips
+    with open_session(cfg, run_dir=tmp_path / "run", estimator=EmptySpaceFirst(width_m=0.09),
+                      ranker=_Fixed([0.6, 0.5])) as session:
+        summary = session.run()
+    events = read_events(tmp_path / "run" / "events.jsonl")
+    candidates = [e for e in events if e["kind"] == "candidates"]
+    floors = [e["min_probability"] for e in candidates]
+    if after_failure is None:  # the ball grasp (0.5) passes the plain floor and holds
+        assert [e["outcome"] for e in events if e["kind"] == "attempt"] == ["SLIPPED", "SUCCESS"]
+        assert floors == [0.3, 0.3]  # the third cycle finds the table clear
+    else:  # it is below the floor after a failure: two looks without a grasp end the run
+        assert summary.stop_reason == "NO_VALID_GRASP" and summary.attempts == 1 and summary.successes == 0
+        assert floors == [0.3, 0.55, 0.55]
+        assert all(e["rejected"] == {"REPEATS_FAILURE": 1, "LOW_PROBABILITY": 1} for e in candidates[1:])
 
 
 @pytest.mark.parametrize("kind", ["alarm", "estop", "collision", "disconnect"])

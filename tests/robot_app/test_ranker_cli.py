@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import yaml
 
 from estimator.ranker import GraspRanker, RankerConfig, load_ranker
@@ -89,10 +90,17 @@ def test_bad_ranker_commands_name_the_problem(tmp_path, capsys):
     assert "seed_1.npz: missing array(s) grid, scalars, cycle" in capsys.readouterr().err
     assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "r.pt"), "--val-fraction", "1"]) == 2
     assert "--val-fraction must be in [0, 1)" in capsys.readouterr().err
-    for flag, value, message in (("--batch", "1", "--batch must be >= 2, got 1"),
-                                 ("--threads", "-1", "--threads must be >= 1, got -1"),
-                                 ("--lr", "nan", "--lr must be a positive number, got nan")):
-        assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "r.pt"), flag, value]) == 2
+    assert main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "r.pt"), "--lr", "nan"]) == 2
+    assert "--lr must be a positive number, got nan" in capsys.readouterr().err
+    # counts are checked by argparse, as in the other commands: usage, one line, exit 2
+    for command, flag, value, message in (("train", "--batch", "1", "argument --batch: must be >= 2, got 1"),
+                                          ("train", "--epochs", "0", "argument --epochs: must be >= 1, got 0"),
+                                          ("train", "--threads", "-1", "argument --threads: must be >= 1, got -1"),
+                                          ("eval", "--threads", "0", "argument --threads: must be >= 1, got 0")):
+        with pytest.raises(SystemExit) as exc:
+            main([command, "--data", str(tmp_path), "--out" if command == "train" else "--ranker",
+                  str(tmp_path / "r.pt"), flag, value])
+        assert exc.value.code == 2
         assert message in capsys.readouterr().err
     # grids of another shape than the ranker's
     bad = tmp_path / "bad"
@@ -107,7 +115,5 @@ def test_bad_ranker_commands_name_the_problem(tmp_path, capsys):
     assert shapes.format("the ranker") in capsys.readouterr().err
     assert main(["eval", "--ranker", str(tmp_path / "none.pt"), "--data", str(tmp_path)]) == 2
     assert "none.pt" in capsys.readouterr().err
-    assert main(["eval", "--ranker", str(tmp_path / "none.pt"), "--data", str(tmp_path), "--threads", "0"]) == 2
-    assert "--threads must be >= 1, got 0" in capsys.readouterr().err
     assert main(["collect", "--config", _sampler_config(tmp_path), "--seeds", "9-3", "--out", str(tmp_path)]) == 2
     assert "seeds '9-3' name no seed" in capsys.readouterr().err

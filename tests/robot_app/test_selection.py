@@ -61,6 +61,14 @@ def test_a_ranker_key_replaces_the_score_order_and_min_score_still_applies_to_th
     unlikely = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_probability=0.5))
     kept, rejected = select_candidates(grasps, model.gripper, unlikely, model.cell, key=key)
     assert [i for i, _ in kept] == [1, 3] and rejected == {CandidateRejection.LOW_PROBABILITY: 2}
+    # after a failure the stricter floor holds, where one is set
+    for after, kept_after in ((None, [1, 3]), (0.7, [1])):
+        sel = dataclasses.replace(cfg.selection, min_probability=0.5, min_probability_after_failure=after)
+        careful = dataclasses.replace(cfg, selection=sel)
+        assert [i for i, _ in select_candidates(grasps, model.gripper, careful, model.cell, key=key)[0]] == [1, 3]
+        kept, rejected = select_candidates(grasps, model.gripper, careful, model.cell, key=key, after_failure=True)
+        assert [i for i, _ in kept] == kept_after
+        assert rejected == {CandidateRejection.LOW_PROBABILITY: 4 - len(kept_after)}
 
 
 def test_a_failed_grasp_is_not_repeated_and_its_neighbours_go_last():
