@@ -76,7 +76,10 @@ SKIPPED: dict[str, str] = {
         "a benchmark over eighty seeds, about 30 min",
     "python benchmarks/app.py --seeds 30-109 --estimator model_free --section app_demo_model_free_30_109":
         "a benchmark over eighty seeds, about 12 min",
+    "python benchmarks/app.py --seeds 30-109 --estimator model_free": "a benchmark over eighty seeds, about 7 min",
     "python benchmarks/app.py --min-probability 0.6 --seeds 30-49": "a benchmark over twenty seeds, about 3 min",
+    "python benchmarks/app.py --seeds 2000-2029 --min-probability-after-failure 0.8":
+        "a benchmark over thirty seeds, about 4 min",
     "python benchmarks/mock_ceiling.py": "a dense grasp search over twenty scenes, about 30 min on 2 cores",
     "python benchmarks/eval_agreement.py --data data/cpu --preset cpu": _CPU_DATA,
     "python3 -m venv .venv": "GPU install: creates another environment and needs the network",
