@@ -85,21 +85,22 @@ def bench_config(parser: argparse.ArgumentParser, args: argparse.Namespace):
         if selection != cfg.selection:
             default_section += "_observed_mu" if ranker is None else f"_{ranker.stem}"
         cfg = dataclasses.replace(cfg, selection=selection)
+    # both floors change in one step: each is checked against the other's new value
+    floors, flags = {}, []
     if args.min_probability is not None and args.min_probability != cfg.selection.min_probability:
-        try:
-            selection = dataclasses.replace(cfg.selection, min_probability=args.min_probability)
-        except ConfigError as exc:  # out of [0, 1), or no ranker to rate the candidates
-            parser.error(f"--min-probability: {exc}")
+        floors["min_probability"] = args.min_probability
+        flags.append("--min-probability")
         default_section += f"_p{args.min_probability:g}".replace(".", "_")
-        cfg = dataclasses.replace(cfg, selection=selection)
     after = args.min_probability_after_failure
     if after is not None and after != cfg.selection.probability_floor(after_failure=True):
-        try:
-            selection = dataclasses.replace(cfg.selection, min_probability_after_failure=after)
-        except ConfigError as exc:
-            parser.error(f"--min-probability-after-failure: {exc}")
+        floors["min_probability_after_failure"] = after
+        flags.append("--min-probability-after-failure")
         default_section += f"_pf{after:g}".replace(".", "_")
-        cfg = dataclasses.replace(cfg, selection=selection)
+    if floors:
+        try:
+            cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, **floors))
+        except ConfigError as exc:  # out of range, or no ranker to rate the candidates
+            parser.error(f"{' / '.join(flags)}: {exc}")
     if args.seeds != parser.get_default("seeds"):
         default_section += "_" + args.seeds.replace("-", "_").replace(",", "_")
     section = args.section or default_section

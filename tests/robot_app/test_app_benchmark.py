@@ -52,6 +52,7 @@ def test_min_probability_replaces_the_configs_threshold_and_names_the_section(mo
     (["--min-probability-after-failure", "0.8", "--seeds", "30-49"], 0.8, "app_pf0_8_30_49"),
     (["--min-probability", "0.3", "--min-probability-after-failure", "0.6"], 0.6, "app_p0_3_pf0_6"),
     (["--min-probability-after-failure", "0.9"], 0.9, "app"),  # the config's own floor changes nothing
+    (["--min-probability", "0.95", "--min-probability-after-failure", "0.97"], 0.97, "app_p0_95_pf0_97"),
 ])
 def test_min_probability_after_failure_replaces_the_configs_and_names_the_section(monkeypatch, flags, after, section):
     monkeypatch.syspath_prepend(str(REPO / "benchmarks"))
