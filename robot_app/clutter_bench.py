@@ -492,15 +492,20 @@ def scene_table(runs: list[BenchRun]) -> list[str]:
     return lines
 
 
-def _write_results_section(lines: list[str], command: str) -> None:
-    """The ``clutter_bench`` section of the checkout's benchmarks/RESULTS.md (benchmarks/_results.py)."""
+def _results_module():
+    """The checkout's ``benchmarks/_results.py``, which writes benchmarks/RESULTS.md.  Load it when the
+    run starts: a section names the commit checked out when its module was imported."""
     path = REPO / "benchmarks" / "_results.py"
+    loaded = sys.modules.get("_results")
+    if loaded is not None and Path(loaded.__file__).resolve() == path:
+        return loaded
     if not path.exists():
         raise FileNotFoundError(f"{path} not found: RESULTS.md is written from a source checkout only")
     spec = importlib.util.spec_from_file_location("_results", path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up there
     spec.loader.exec_module(module)
-    module.write_section(RESULTS_SECTION, lines, command=command)
+    return module
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -541,6 +546,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    results = None if args.quick else _results_module()
     cfg = load_app_config(args.config)
     rows = bench_rows(args.checkpoint, aux_copy_control=args.aux_copy_control, aux_choice_row=args.aux_choice_row,
                       seed=cfg.estimator.seed, device=cfg.estimator.device, controlled=args.controlled)
@@ -558,7 +564,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quick:
         write_chart(metrics(runs), RESULTS_CHART)
         lines.insert(3, f"- chart: `benchmarks/{RESULTS_CHART.name}`; per-attempt CSV: `{args.out / 'attempts.csv'}`")
-        _write_results_section(lines, shlex.join(["clutter-bench", *(sys.argv[1:] if argv is None else argv)]))
+        results.write_section(RESULTS_SECTION, lines,
+                              command=shlex.join(["clutter-bench", *(sys.argv[1:] if argv is None else argv)]))
     return 0
 
 

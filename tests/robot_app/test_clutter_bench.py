@@ -3,16 +3,26 @@
 from __future__ import annotations
 
 import csv
+import sys
 
 import numpy as np
 import pytest
 
-from robot_app.clutter_bench import CSV_FIELDS, RESULTS_SECTION, SHIPPED, AuxCopy, bench_rows, main, parse_args
+from robot_app.clutter_bench import (
+    CSV_FIELDS,
+    RESULTS_SECTION,
+    SHIPPED,
+    AuxCopy,
+    _results_module,
+    bench_rows,
+    main,
+    parse_args,
+)
 
 
 def test_quick_benchmark_writes_the_attempt_csv_and_the_chart_but_not_results(tmp_path, capsys, monkeypatch):
-    written = []
-    monkeypatch.setattr("robot_app.clutter_bench._write_results_section", lambda *a: written.append(a))
+    loaded = []
+    monkeypatch.setattr("robot_app.clutter_bench._results_module", lambda: loaded.append(1))
     # Convex objects (their hull is the collision model: no CoACD run in the test).
     # Two workers for one scene: the process pool's path (spawned workers, pickled jobs and runs).
     assert main(["--quick", "--objects", "102,103,105,106,104", "--out", str(tmp_path), "--workers", "2"]) == 0
@@ -28,7 +38,17 @@ def test_quick_benchmark_writes_the_attempt_csv_and_the_chart_but_not_results(tm
     assert len(table) == 1 and f"/ {len(rows)} |" in table[0]  # successes / attempts counts every CSV row
     successes = sum(r["outcome"] == "SUCCESS" for r in rows)
     assert "| pile 0 | " in out and f"| {successes} / {len(rows)} |" in out  # the per-scene table
-    assert written == [] and RESULTS_SECTION == "clutter_bench"
+    assert loaded == [] and RESULTS_SECTION == "clutter_bench"
+
+
+def test_the_results_writer_loads_from_the_checkout_and_writes_a_section(tmp_path, monkeypatch):
+    monkeypatch.delitem(sys.modules, "_results", raising=False)
+    results = _results_module()
+    assert results is _results_module() and results.CODE_AT_START  # loaded once, at the run's start
+    monkeypatch.setattr(results, "RESULTS", tmp_path / "RESULTS.md")
+    results.write_section(RESULTS_SECTION, ["| a | b |"], command="clutter-bench")
+    text = (tmp_path / "RESULTS.md").read_text()
+    assert "<!-- BEGIN clutter_bench -->" in text and "- command: `clutter-bench`" in text and "| a | b |" in text
 
 
 def test_the_aux_copy_control_feeds_the_reference_view_twice():
