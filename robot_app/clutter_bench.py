@@ -3,6 +3,7 @@
     clutter-bench                                   # every row below, 5 rounds x seeds 0-2, pile and packed
     clutter-bench --checkpoint runs/train/x/best.pt # model-free and one learned row per checkpoint
     clutter-bench --checkpoint ... --aux-copy-control --aux-choice-row   # + the two controls per two-view row
+    clutter-bench --checkpoint ... --config-row    # + the app config's own estimator (the demo's hybrid)
     clutter-bench --quick --out /tmp/cb             # 1 round, 1 seed, pile only, model-free; no RESULTS.md
     make bench-clutter
 
@@ -12,7 +13,10 @@ by a second copy of the reference view (the control: ``T_ref_aux`` = identity, s
 cross-view row over it comes from the second view, not from the fusion network); cross-view with
 the aux view chosen every cycle among the reachable candidates by how much of the reference view's
 occluded volume it would see (``observation.aux_choice: occlusion``, beyond the paper, which fixes
-its aux pose); the cross-view model fine-tuned on top-down views (``cpu_small_topdown``).
+its aux pose); the cross-view model fine-tuned on top-down views (``cpu_small_topdown``); the app
+config's own estimator (``--config``, by default the mock demo's: that fine-tune beside the sampler,
+``hybrid_cpu_small_topdown``).  Every row selects with the config's ``selection`` (the demo's ranker
+and its floors).
 
 Each round is a scene of 5 novel objects generated with physics (``sim.physics.generate_physics_scene``,
 "pile" or "packed", seeded by ``1000 * seed + round``), cleared by the real app loop
@@ -203,9 +207,11 @@ def _uses_aux(spec: EstimatorSpec) -> bool:
 
 
 def bench_rows(checkpoints: list[Path], *, aux_copy_control: bool, aux_choice_row: bool, seed: int,
-               device: str = "cpu", controlled: list[Path] | None = None) -> list[BenchRow]:
-    """Model-free, one learned row per checkpoint, and the requested controls of every two-view
-    checkpoint (of those in ``controlled`` only, when given)."""
+               device: str = "cpu", controlled: list[Path] | None = None,
+               config_estimator: EstimatorSpec | None = None) -> list[BenchRow]:
+    """Model-free, one learned row per checkpoint, the requested controls of every two-view
+    checkpoint (of those in ``controlled`` only, when given), and ``config_estimator`` (the app
+    config's) unless a row already runs it."""
     rows = [BenchRow("model_free", EstimatorSpec(type="model_free", seed=seed))]
     for ckpt in checkpoints:
         spec = EstimatorSpec(type="learned", checkpoint=ckpt.resolve(), device=device, seed=seed)
@@ -215,6 +221,10 @@ def bench_rows(checkpoints: list[Path], *, aux_copy_control: bool, aux_choice_ro
                 rows.append(BenchRow(f"{ckpt.stem}+aux_copy", spec, aux_copy=True))
             if aux_choice_row:
                 rows.append(BenchRow(f"{ckpt.stem}+aux_occlusion", spec, aux_choice="occlusion"))
+    if config_estimator is not None and all(row.estimator != config_estimator for row in rows):
+        stem = "" if config_estimator.checkpoint is None else config_estimator.checkpoint.stem
+        name = {"model_free": "model_free", "learned": stem, "hybrid": f"hybrid_{stem}"}[config_estimator.type]
+        rows.append(BenchRow(name, config_estimator))
     return rows
 
 
@@ -517,12 +527,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--full", action="store_true", help="100 rounds x 5 seeds")
     parser.add_argument("--quick", action="store_true", help="1 round, 1 seed, pile only; no RESULTS.md")
     parser.add_argument("--checkpoint", type=Path, action="append", default=[],
-                        help="a learned row for this checkpoint (repeatable; default: the shipped "
-                             "single-view, pre-fusion and cross-view checkpoints with both controls)")
+                        help="a learned row for this checkpoint (repeatable; default: the shipped checkpoints, "
+                             "the cross-view one's two controls and the config's estimator)")
     parser.add_argument("--aux-copy-control", action="store_true",
                         help="also run each two-view learned row with aux = a copy of the reference view")
     parser.add_argument("--aux-choice-row", action="store_true",
                         help="also run each two-view learned row with the aux view chosen per cycle by occlusion")
+    parser.add_argument("--config-row", action="store_true",
+                        help="also run the config's own estimator (the mock demo's: the hybrid); on by default")
     parser.add_argument("--workers", type=int_at_least(1), default=min(2, os.cpu_count() or 1),
                         help="processes clearing scenes at once (default: 2, or 1 on a 1-core machine)")
     parser.add_argument("--objects", default=None, help="object ids to draw from (default: the novel split)")
@@ -537,7 +549,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     args.controlled = None
     if not args.quick and not args.checkpoint:
         args.checkpoint, args.controlled = list(SHIPPED), [CONTROLLED]
-        args.aux_copy_control = args.aux_choice_row = True
+        args.aux_copy_control = args.aux_choice_row = args.config_row = True
     missing = [str(c) for c in args.checkpoint if not c.is_file()]
     if missing:
         parser.error(f"no checkpoint at {', '.join(missing)}")
@@ -549,7 +561,8 @@ def main(argv: list[str] | None = None) -> int:
     results = None if args.quick else _results_module()
     cfg = load_app_config(args.config)
     rows = bench_rows(args.checkpoint, aux_copy_control=args.aux_copy_control, aux_choice_row=args.aux_choice_row,
-                      seed=cfg.estimator.seed, device=cfg.estimator.device, controlled=args.controlled)
+                      seed=cfg.estimator.seed, device=cfg.estimator.device, controlled=args.controlled,
+                      config_estimator=cfg.estimator if args.config_row else None)
     objects = None if args.objects is None else [int(i) for i in args.objects.split(",")]
     t0 = time.perf_counter()
     runs = run_benchmark(cfg, rows, args.layouts.split(","), parse_seeds(args.seeds), args.rounds, object_ids=objects,

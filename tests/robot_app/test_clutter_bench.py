@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+from robot_app.app_config import load_app_config
 from robot_app.clutter_bench import (
     CSV_FIELDS,
     RESULTS_SECTION,
@@ -68,22 +69,30 @@ def test_the_aux_copy_control_feeds_the_reference_view_twice():
     np.testing.assert_array_equal(inner.seen[2], np.eye(4))
 
 
-def test_the_default_rows_are_the_shipped_estimators_and_the_cross_view_controls():
+def test_the_default_rows_are_the_shipped_estimators_the_cross_view_controls_and_the_demos():
     args = parse_args([])
+    demo = load_app_config(args.config).estimator
+    assert args.config_row and demo.type == "hybrid"
     rows = bench_rows(args.checkpoint, aux_copy_control=args.aux_copy_control, aux_choice_row=args.aux_choice_row,
-                      seed=0, controlled=args.controlled)
+                      seed=0, controlled=args.controlled, config_estimator=demo)
     assert [r.name for r in rows] == [
         "model_free", "cpu_small_single", "cpu_small_prefusion", "cpu_small_crossview",
-        "cpu_small_crossview+aux_copy", "cpu_small_crossview+aux_occlusion", "cpu_small_topdown"]
+        "cpu_small_crossview+aux_copy", "cpu_small_crossview+aux_occlusion", "cpu_small_topdown",
+        "hybrid_cpu_small_topdown"]
+    assert rows[-1].estimator is demo and rows[-1].aux_choice == "first_reachable"
     by_name = {r.name: r for r in rows}
     assert by_name["cpu_small_crossview+aux_copy"].aux_copy
     assert by_name["cpu_small_crossview+aux_occlusion"].aux_choice == "occlusion"
-    assert all(r.aux_choice == "first_reachable" and not r.aux_copy for r in [*rows[:4], rows[-1]])
+    assert all(r.aux_choice == "first_reachable" and not r.aux_copy for r in [*rows[:4], *rows[-2:]])
     # with --checkpoint, the controls go to every two-view checkpoint and never to a single-view one
     single, pre = SHIPPED[0], SHIPPED[1]
     rows = bench_rows([single, pre], aux_copy_control=True, aux_choice_row=False, seed=0)
     assert [r.name for r in rows] == ["model_free", "cpu_small_single", "cpu_small_prefusion",
                                       "cpu_small_prefusion+aux_copy"]
+    # a config whose estimator a row already runs adds nothing
+    assert not parse_args(["--checkpoint", str(single)]).config_row
+    assert bench_rows([single], aux_copy_control=False, aux_choice_row=False, seed=0,
+                      config_estimator=rows[1].estimator) == rows[:2]
 
 
 def test_a_missing_checkpoint_is_one_line(tmp_path, capsys):
