@@ -78,10 +78,9 @@ def bench_config(parser: argparse.ArgumentParser, args: argparse.Namespace):
         parser.error("--ranker and --observed-friction-mu both order the candidates; give one")
     if args.ranker is not None or args.observed_friction_mu is not None:
         ranker = None if args.ranker is None else args.ranker.resolve()
-        selection = dataclasses.replace(cfg.selection, ranker=ranker, observed_friction_mu=args.observed_friction_mu,
-                                        min_probability=0.0 if ranker is None else cfg.selection.min_probability,
-                                        min_probability_after_failure=None if ranker is None
-                                        else cfg.selection.min_probability_after_failure)
+        # without a ranker there is no probability to floor
+        kept = cfg.selection if ranker is not None else cfg.selection.without_probability_floors()
+        selection = dataclasses.replace(kept, ranker=ranker, observed_friction_mu=args.observed_friction_mu)
         if selection != cfg.selection:
             default_section += "_observed_mu" if ranker is None else f"_{ranker.stem}"
         cfg = dataclasses.replace(cfg, selection=selection)
@@ -141,8 +140,7 @@ def main() -> int:
             parser.error("--oracle-ranking needs the analytic mock (mock.physics: none)")
         section = args.section or f"{section}_oracle_ranking"
         # the ceiling of the candidates: the oracle keeps every held one, however the ranker rates it
-        cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_probability=0.0,
-                                                                     min_probability_after_failure=None))
+        cfg = dataclasses.replace(cfg, selection=cfg.selection.without_probability_floors())
         current: list = []
         robot_app.clutter.select_candidates = oracle_selection(robot_app.clutter.select_candidates,
                                                                lambda: current[-1])

@@ -193,6 +193,10 @@ class SelectionConfig:
         check(self.observed_friction_mu is None or 0 < self.observed_friction_mu <= 2.0, "observed_friction_mu",
               f"must be in (0, 2] or null, got {self.observed_friction_mu}")
 
+    def without_probability_floors(self) -> SelectionConfig:
+        """This selection trying every candidate the ranker rates (both probability floors off)."""
+        return dataclasses.replace(self, min_probability=0.0, min_probability_after_failure=None)
+
     def probability_floor(self, after_failure: bool) -> float:
         """The least ranker probability a candidate needs: ``min_probability``, or
         ``min_probability_after_failure`` (when set) while the last attempt failed."""

@@ -163,8 +163,7 @@ def _collect(args: argparse.Namespace) -> int:
     mock = dict(cfg.mock)
     mock["scene"] = {**mock.get("scene", {}), "object_split": args.objects}
     # every candidate is labelled, the ones the config's ranker would not try too
-    cfg = dataclasses.replace(cfg, mock=mock, selection=dataclasses.replace(cfg.selection, min_probability=0.0,
-                                                                               min_probability_after_failure=None))
+    cfg = dataclasses.replace(cfg, mock=mock, selection=cfg.selection.without_probability_floors())
     seeds = parse_seeds(args.seeds)
     args.out.mkdir(parents=True, exist_ok=True)
     todo = [s for s in seeds if not (args.out / f"seed_{s}.npz").exists()]

@@ -78,7 +78,7 @@ def app_config(tmp_path: Path, *, scene_file: Path | None = None, faults: list[d
 def unranked(cfg: AppConfig, **selection_changes) -> AppConfig:
     """``cfg`` without the grasp ranker and its probability floors, with ``selection_changes``."""
     return dataclasses.replace(cfg, selection=dataclasses.replace(
-        cfg.selection, ranker=None, min_probability=0.0, min_probability_after_failure=None, **selection_changes))
+        cfg.selection.without_probability_floors(), ranker=None, **selection_changes))
 
 
 class TopObjectEstimator:

@@ -143,8 +143,7 @@ def test_grasp_in_empty_space_slips_and_two_failures_end_the_run(tmp_path):
     assert summary.stop_reason == "NO_VALID_GRASP" and summary.attempts == 0
     assert all(e["rejected"].get("LOW_PROBABILITY", 0) > 0 for e in events if e["kind"] == "candidates")
     # Tried anyway: it slips, and the demo's repeat test drops the same grasp in the next cycle.
-    cfg = dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, min_probability=0.0,
-                                                                 min_probability_after_failure=None))
+    cfg = dataclasses.replace(cfg, selection=cfg.selection.without_probability_floors())
     summary, _, events = run(cfg, tmp_path, Beside(), name="repeat")
     assert summary.stop_reason == "NO_VALID_GRASP" and summary.attempts == 1 and summary.successes == 0
     assert [e["rejected"].get("REPEATS_FAILURE", 0) > 0 for e in events if e["kind"] == "candidates"][:2] == [
